@@ -1,0 +1,104 @@
+"""The `adapgrasp` command line.
+
+Each sub-command imports its implementation lazily so that `adapgrasp --help`
+is fast and a command needs only its own dependencies. An implementation is a
+function `main(args) -> int` in the module that owns the concept.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+
+def _call(target: str):
+    """`module:function` -> an argparse handler that imports on use."""
+    mod, fn = target.split(":")
+
+    def handler(args):
+        return getattr(importlib.import_module(f"adapgrasp_lite.{mod}"), fn)(args)
+
+    return handler
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="adapgrasp", description=__doc__.splitlines()[0])
+    sub = p.add_subparsers(dest="command", required=True)
+
+    # --- data ---------------------------------------------------------------
+    data = sub.add_parser("data", help="dataset tools").add_subparsers(dest="data_command", required=True)
+    c = data.add_parser("check", help="scan an AdapGraspDataset-layout folder and list every problem")
+    c.add_argument("path")
+    c.set_defaults(func=_call("datasets:check_main"))
+    g = data.add_parser("generate", help="generate the simulated AdapGrasp-Sim dataset")
+    g.add_argument("--out", required=True)
+    g.add_argument("--images", type=int, default=3000)
+    g.add_argument("--seed", type=int, default=0)
+    g.add_argument("--workers", type=int, default=None)
+    g.set_defaults(func=_call("synth:generate_main"))
+    s = data.add_parser("stats", help="counts and distributions of a dataset")
+    s.add_argument("path")
+    s.add_argument("--plot", default=None, help="write the distribution figure to this PNG")
+    s.set_defaults(func=_call("synth:stats_main"))
+
+    # --- model --------------------------------------------------------------
+    t = sub.add_parser("train", help="train AdapGraspNet or a baseline")
+    t.add_argument("--model", default="adapgrasp", choices=["adapgrasp", "ggcnn", "grcnn", "tfgrasp"])
+    t.add_argument("--config", default="cpu", help="model preset: cpu | paper")
+    t.add_argument("--profile", default="book", help="schedule profile: smoke | book | paper")
+    t.add_argument("--data", required=True)
+    t.add_argument("--out", required=True)
+    t.add_argument("--epochs", type=int, default=None, help="override the profile's epochs")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--resume", action="store_true")
+    t.add_argument("--no-dn", action="store_true", help="disable grasp noise queries (ablation)")
+    t.add_argument("--no-fgw-gaw", action="store_true", help="train on rectangles only (uniform GAW, FGW = w)")
+    t.set_defaults(func=_call("train:main"))
+    e = sub.add_parser("evaluate", help="GP, recall, FW-MAE, FW-MRE, top-1 of a checkpoint")
+    e.add_argument("checkpoint")
+    e.add_argument("--data", required=True)
+    e.add_argument("--split", default="test")
+    e.add_argument("--out", default=None, help="JSON file for the metrics")
+    e.set_defaults(func=_call("train:evaluate_main"))
+    pr = sub.add_parser("predict", help="grasps for one image")
+    pr.add_argument("checkpoint")
+    pr.add_argument("image")
+    pr.add_argument("--out", default=None)
+    pr.add_argument("--draw", default=None)
+    pr.add_argument("--threshold", type=float, default=0.5)
+    pr.set_defaults(func=_call("train:predict_main"))
+
+    # --- reproduction -------------------------------------------------------
+    r = sub.add_parser("reproduce", help="reproduce the papers' tables")
+    r.add_argument("table", help="table1 | table2 | table3 | all")
+    r.add_argument("--profile", default="book")
+    r.add_argument("--seeds", type=int, default=1)
+    r.set_defaults(func=_call("reproduce:main"))
+    sm = sub.add_parser("sim", help="simulated robot experiments")
+    sm.add_argument("experiment", help="table4 | table5 | fig5 | fig6 | safety-table1 | safety-table2")
+    sm.add_argument("--model", default=None, help="checkpoint (default: the profile's trained model)")
+    sm.add_argument("--profile", default="book")
+    sm.add_argument("--trials", type=int, default=None)
+    sm.add_argument("--workers", type=int, default=2)
+    sm.set_defaults(func=_call("experiments:main"))
+
+    # --- book ---------------------------------------------------------------
+    nb = sub.add_parser("notebooks", help="execute every notebook with papermill into a build folder")
+    nb.add_argument("--profile", default="book")
+    nb.add_argument("--out", default="build/notebooks")
+    nb.add_argument("--only", nargs="*", default=None, help="notebook name stems to run")
+    nb.set_defaults(func=_call("notebooks:main"))
+    return p
+
+
+def main(argv=None) -> int:
+    args = build_parser().parse_args(argv)
+    try:
+        rc = args.func(args)
+    except KeyboardInterrupt:
+        return 130
+    return int(rc or 0)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
