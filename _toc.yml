@@ -1,0 +1,11 @@
+# Table of contents, in reading order. Engineers add their own chapter entries
+# (notebooks/NN_name) in number order, above `book/references`, which stays last.
+# Paths are relative to the book root; notebooks/ entries are the executed copies
+# that `scripts/book` stages from build/notebooks/.
+format: jb-book
+root: book/intro
+chapters:
+  - file: book/how_to_run
+  - file: notebooks/01_grasp_representation
+  - file: notebooks/02_judging_a_grasp
+  - file: book/references
