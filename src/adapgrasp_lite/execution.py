@@ -203,7 +203,7 @@ def plan_grasp(g, depth_image, K, T_cam_to_robot, limits: GripperLimits = Grippe
     g = G.as_grasps(g)[0]
     T = _check_transform(T_cam_to_robot)
     x, y, w, h, theta, fgw = (float(g[i]) for i in (G.X, G.Y, G.W, G.H, G.THETA, G.FGW))
-    d = camera.extract_depth(x, y, w, h, depth_image, theta=theta)
+    d = camera.extract_depth(depth_image, g)
     if d is None or not np.isfinite(d) or d <= 0:
         raise SkipCandidate(f"no valid depth in the grasp rectangle at ({x:.0f}, {y:.0f})")
     d = float(d)
@@ -216,8 +216,8 @@ def plan_grasp(g, depth_image, K, T_cam_to_robot, limits: GripperLimits = Grippe
     a_rob = T[:3, :3] @ (a_cam / np.linalg.norm(a_cam))
     yaw = float(G.fold_angle(np.arctan2(a_rob[1], a_rob[0])))
     notes: list = []
-    w_raw = float(camera.project_width_to_robot(w, d, theta, K))
-    f_raw = float(camera.project_width_to_robot(fgw, d, theta, K)) if use_fgw else None
+    w_raw = float(camera.project_width_to_robot(w, d, K, theta))
+    f_raw = float(camera.project_width_to_robot(fgw, d, K, theta)) if use_fgw else None
     w_m = _clip("initial width", w_raw, limits, notes)
     f_m = None if f_raw is None else _clip("final width", f_raw, limits, notes)
     if f_m is not None and f_m > w_m:
