@@ -122,6 +122,12 @@ def test_loop_order_stop_on_success_and_max_executions():
     rec = Recorder(ok={0})
     res = E.adapgrasp_execution(pred, flat_depth(), K, np.eye(4), rec, max_executions=1)
     assert len(rec.plans) == 1 and rec.plans[0].index == 1 and not res.success
+    # the GAW-blind ablation follows the detector's scores
+    rec = Recorder()
+    E.adapgrasp_execution(pred, flat_depth(), K, np.eye(4), rec, order="score")
+    assert [p.index for p in rec.plans] == [0, 1, 2]
+    with pytest.raises(ValueError, match="order"):
+        E.adapgrasp_execution(pred, flat_depth(), K, np.eye(4), rec, order="depth")
     # below threshold: nothing to do, the executor is never called
     rec = Recorder()
     res = E.adapgrasp_execution(pred, flat_depth(), K, np.eye(4), rec, threshold=0.95)

@@ -231,7 +231,8 @@ def plan_grasp(g, depth_image, K, T_cam_to_robot, limits: GripperLimits = Grippe
 
 def adapgrasp_execution(prediction: dict, depth_image, K, T_cam_to_robot, execute: Callable[[GraspPlan], dict],
                         limits: GripperLimits = GripperLimits(), use_fgw: bool = True, threshold: float = 0.5,
-                        top_k: int | None = None, max_executions: int | None = None) -> ExecutionResult:
+                        top_k: int | None = None, max_executions: int | None = None,
+                        order: str = "gaw") -> ExecutionResult:
     """Algorithm 1 on one detection: candidates by GAW (ties by score), plan, execute until success.
 
     prediction      detector output, dict(grasps=(K, 7) pixels, scores=(K,))
@@ -240,16 +241,22 @@ def adapgrasp_execution(prediction: dict, depth_image, K, T_cam_to_robot, execut
     use_fgw         False: plans carry final_width=None (close until a force threshold)
     threshold/top_k which predictions count as candidates (see `select_candidates`)
     max_executions  stop after this many executed grasps (None: until success or no candidates)
+    order           "gaw" (Algorithm 1) or "score" (the detector's own ranking: the ablation
+                    that ignores GAW)
 
     Returns the ExecutionResult listing every candidate visited, skipped or executed.
     """
     if max_executions is not None and max_executions < 1:
         raise ValueError(f"max_executions must be >= 1 or None, got {max_executions}")
+    if order not in ("gaw", "score"):
+        raise ValueError(f"order must be 'gaw' or 'score', got {order!r}")
     grasps, scores, idx = select_candidates(prediction, threshold, top_k)
     result = ExecutionResult()
     if len(grasps) == 0:
         return result
-    for j in order_by_gaw(grasps, scores):
+    # select_candidates already sorts by score (stable), so "score" is the identity order.
+    sequence = order_by_gaw(grasps, scores) if order == "gaw" else np.arange(len(grasps))
+    for j in sequence:
         try:
             plan = plan_grasp(grasps[j], depth_image, K, T_cam_to_robot, limits, use_fgw, int(idx[j]), scores[j])
         except SkipCandidate as e:
