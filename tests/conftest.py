@@ -1,0 +1,24 @@
+"""Shared test helpers: the project root and the environment flag for CI."""
+import os
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def in_ci() -> bool:
+    """True under CI (the CI variable set to anything but '', '0' or 'false')."""
+    return os.environ.get("CI", "").strip().lower() not in ("", "0", "false")
+
+
+def skip_or_fail(reason: str):
+    """Skip locally; under CI a missing prerequisite is a failure, not a silent skip."""
+    if in_ci():
+        pytest.fail(f"{reason} (CI is set, so this is a failure)")
+    pytest.skip(reason)
+
+
+@pytest.fixture(scope="session")
+def repo_root() -> Path:
+    return ROOT
