@@ -1,0 +1,204 @@
+"""Evaluation and prediction of a trained detector: `adapgrasp evaluate` and `adapgrasp predict`.
+
+    load_detector(RUN/checkpoint.pt)          -> detector in eval mode (CPU)
+    predict_split(detector, data, split)      -> (predictions, ground truth, image ids)
+    evaluate(detector, data, split)           -> GP, recall, FW-MAE, FW-MRE, top-1 (+ PR curve)
+
+Predictions are made once at threshold 0 and every metric at `threshold` (0.5 by default) is
+computed from them, so that the precision-recall curve costs no extra inference.
+"""
+from __future__ import annotations
+
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from . import fileio, grasp
+from .train import CheckpointError, detector_from_checkpoint, load_checkpoint
+
+METRIC_KEYS = ("gp", "recall", "fw_mae", "fw_mre", "top1")
+METRIC_NAMES = {"gp": "GP (%)", "recall": "recall (%)", "fw_mae": "FW-MAE (px)", "fw_mre": "FW-MRE (%)",
+                "top1": "top-1 (%)"}
+
+
+def load_detector(checkpoint):
+    """The detector stored in `checkpoint` (our format, weights_only), on the CPU, in eval mode."""
+    ck = load_checkpoint(checkpoint)
+    det = detector_from_checkpoint(ck, checkpoint)
+    det.eval()
+    det.checkpoint_info = {"path": str(checkpoint), "model_name": ck["model_name"], "epoch": ck["epoch"],
+                           "settings": ck["settings"]}
+    return det
+
+
+def _device_of(module) -> torch.device:
+    p = next(module.parameters(), None)
+    return p.device if p is not None else torch.device("cpu")
+
+
+@torch.no_grad()
+def predict_split(detector, data=None, split: str = "test", batch_size: int = 8, dataset=None,
+                  threshold: float = 0.0, topk: int | None = None):
+    """Predictions over a split: (list of prediction dicts, list of (K, 7) ground-truth arrays, image ids).
+
+    `dataset` (an AdapGraspDataset at the detector's input size) replaces `data`/`split` when given.
+    """
+    from . import datasets
+
+    if dataset is None:
+        dataset = datasets.AdapGraspDataset(data, split, input_size=tuple(detector.config["input_size"]),
+                                            hflip=False)
+    loader = torch.utils.data.DataLoader(dataset, batch_size=batch_size, shuffle=False, num_workers=0,
+                                         collate_fn=datasets.collate)
+    was = detector.training
+    detector.eval()
+    device = _device_of(detector)
+    preds, gts, ids = [], [], []
+    try:
+        for images, targets in loader:
+            sizes = [tuple(int(v) for v in t["orig_size"]) for t in targets]
+            preds.extend(detector.predict(images.to(device), sizes, threshold=threshold, topk=topk))
+            gts.extend(t["grasps"].numpy().astype(np.float64).reshape(-1, 7) for t in targets)
+            ids.extend(t.get("image_id", "") for t in targets)
+    finally:
+        detector.train(was)
+    return preds, gts, ids
+
+
+def evaluate(detector, data=None, split: str = "test", threshold: float = 0.5, batch_size: int = 8,
+             dataset=None, pr_curve: bool = True) -> dict:
+    """GP, recall, FW-MAE, FW-MRE and top-1 of `detector` on a split (`metrics.evaluate`).
+
+    Returns the metrics dict of `metrics.evaluate` at `threshold` plus `images`, `split`,
+    `threshold`, `inference_images_per_s` and, with `pr_curve`, `pr_curve` (lists of thresholds,
+    precision, recall from `metrics.pr_curve`).
+    """
+    from . import metrics
+
+    t0 = time.perf_counter()
+    preds, gts, _ = predict_split(detector, data, split, batch_size=batch_size, dataset=dataset)
+    dt = time.perf_counter() - t0
+    res = dict(metrics.evaluate(preds, gts, threshold=threshold))
+    res.update(split=split, threshold=threshold, images=len(gts),
+               inference_images_per_s=round(len(gts) / dt, 2) if dt > 0 else None)
+    if pr_curve:
+        pr = metrics.pr_curve(preds, gts)
+        res["pr_curve"] = {k: np.asarray(v).tolist() for k, v in dict(pr).items()}
+    return {k: (float(v) if isinstance(v, (np.floating, np.integer)) else v) for k, v in res.items()}
+
+
+def format_metrics(res: dict) -> str:
+    """One line per metric, as `adapgrasp evaluate` prints them."""
+    lines = [f"{METRIC_NAMES[k]:<12} {res[k]:8.2f}" if res.get(k) is not None else f"{METRIC_NAMES[k]:<12}      n/a"
+             for k in METRIC_KEYS if k in res]
+    return "\n".join(lines)
+
+
+def _fail(msg: str, rc: int = 1) -> int:
+    print(f"error: {msg}", file=sys.stderr)
+    return rc
+
+
+def evaluate_main(args) -> int:
+    """`adapgrasp evaluate CHECKPOINT --data DIR --split S [--out FILE]`."""
+    from . import artifacts
+
+    started = time.time()
+    try:
+        det = load_detector(args.checkpoint)
+        if not Path(args.data).exists():
+            return _fail(f"dataset folder {args.data} does not exist")
+        res = evaluate(det, args.data, args.split)
+    except (FileNotFoundError, CheckpointError, ValueError) as e:
+        return _fail(str(e))
+    info = det.checkpoint_info
+    res["checkpoint"] = {"path": str(args.checkpoint), "model": info["model_name"], "epoch": info["epoch"]}
+    res["provenance"] = artifacts.provenance(
+        f"adapgrasp evaluate {args.checkpoint} --data {args.data} --split {args.split}",
+        info["settings"].get("profile", "?"), info["settings"].get("seed", 0), data_dir=args.data, started=started)
+    out = Path(args.out) if args.out else Path(args.checkpoint).parent / f"metrics_{args.split}.json"
+    fileio.write_json(out, res)
+    print(f"{info['model_name']} epoch {info['epoch']} on {args.split} ({res['images']} images, "
+          f"threshold {res['threshold']})")
+    print(format_metrics(res))
+    print(f"wrote {out}")
+    return 0
+
+
+def read_image(path) -> np.ndarray:
+    """An RGB uint8 image (H, W, 3); a clear error for a missing or unreadable file."""
+    import cv2
+
+    p = Path(path)
+    if not p.exists():
+        raise FileNotFoundError(f"image {p} does not exist")
+    img = cv2.imread(str(p), cv2.IMREAD_COLOR)
+    if img is None:
+        raise ValueError(f"cannot read image {p}: not an image file OpenCV can decode")
+    return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
+
+
+@torch.no_grad()
+def predict_image(detector, image: np.ndarray, threshold: float = 0.5, topk: int | None = None) -> dict:
+    """Predictions for one RGB uint8 image (H0, W0, 3) at its own size: the detector's prediction dict."""
+    import cv2
+
+    h, w = detector.config["input_size"]
+    h0, w0 = image.shape[:2]
+    x = cv2.resize(image, (int(w), int(h)), interpolation=cv2.INTER_AREA)
+    x = torch.from_numpy(x).permute(2, 0, 1).float().div(255.0)[None]
+    was = detector.training
+    detector.eval()
+    try:
+        return detector.predict(x.to(_device_of(detector)), [(h0, w0)], threshold=threshold, topk=topk)[0]
+    finally:
+        detector.train(was)
+
+
+def prediction_json(pred: dict) -> dict:
+    """A prediction dict as JSON: our 7-tuple with score and label per grasp, and the official
+    label form {category id: [[x, y, width_i, width_e, height, angle_deg, rank], ...]}."""
+    g = grasp.as_grasps(pred["grasps"]) if len(pred["grasps"]) else grasp.empty()
+    rows, official = [], {}
+    for k in range(len(g)):
+        label = int(pred["labels"][k])
+        rows.append({"x": g[k, grasp.X], "y": g[k, grasp.Y], "w": g[k, grasp.W], "h": g[k, grasp.H],
+                     "theta_deg": float(np.degrees(g[k, grasp.THETA])), "fgw": g[k, grasp.FGW],
+                     "gaw": g[k, grasp.GAW], "score": float(pred["scores"][k]), "label": label})
+        official.setdefault(str(label), []).append(
+            [g[k, grasp.X], g[k, grasp.Y], g[k, grasp.W], g[k, grasp.FGW], g[k, grasp.H],
+             float(np.degrees(g[k, grasp.THETA])), int(grasp.gaw_to_rank(g[k, grasp.GAW]))])
+    return {"grasps": rows, "official": official,
+            "columns": "x, y, w, h (pixels), theta_deg (jaw-opening axis from +x toward +y), fgw (pixels), gaw, "
+                       "score, label (category id, -1 where the model has none)"}
+
+
+def predict_main(args) -> int:
+    """`adapgrasp predict CHECKPOINT IMAGE [--out grasps.json] [--draw out.png] [--threshold T]`."""
+    import cv2
+
+    try:
+        image = read_image(args.image)
+        det = load_detector(args.checkpoint)
+        pred = predict_image(det, image, threshold=args.threshold)
+    except (FileNotFoundError, CheckpointError, ValueError) as e:
+        return _fail(str(e))
+    doc = {"checkpoint": str(args.checkpoint), "image": str(args.image), "image_size": list(image.shape[:2]),
+           "threshold": args.threshold, **prediction_json(pred)}
+    if args.out:
+        fileio.write_json(args.out, doc)
+    else:
+        print(json.dumps(doc, indent=1))
+    if args.draw:
+        drawn = grasp.draw_grasps(image, pred["grasps"]) if len(pred["grasps"]) else image.copy()
+        with fileio.atomic_path(args.draw) as tmp:
+            if not cv2.imwrite(str(tmp), cv2.cvtColor(drawn, cv2.COLOR_RGB2BGR)):
+                return _fail(f"cannot write {args.draw} (unsupported extension?)")
+    print(f"{len(pred['grasps'])} grasps with score >= {args.threshold}"
+          + (f"; wrote {args.out}" if args.out else "") + (f"; drew {args.draw}" if args.draw else ""),
+          file=sys.stderr)
+    return 0

@@ -1,0 +1,628 @@
+"""Training of every detector (AdapGraspNet and the -M baselines): schedule, checkpoints, the loop.
+
+A detector is a `torch.nn.Module` with a JSON-able `config` dict, `loss(images, targets) -> dict`
+(total under "loss") and `predict(images, orig_sizes, threshold, topk) -> list[dict]`
+(CONTRIBUTING.md). The loop here is generic over that contract:
+
+    train(model="adapgrasp", data=DIR, out=RUN, config="cpu", profile="book") -> RUN/checkpoint.pt
+
+writes `RUN/log.jsonl` (one line per epoch: each loss, lr, epoch time, images/s and the
+validation metrics of `evaluate.evaluate`), an atomic `RUN/checkpoint.pt` after every epoch and
+model-only snapshots `RUN/checkpoint_epochNN.pt` at 20/40/60/80/100% of the epochs (the Table III
+ablation). Checkpoints hold tensors and plain data only and load with `weights_only=True`.
+
+Determinism: the data order (DistributedSampler, seeded by seed and epoch), the flips and every
+RNG used inside an epoch are seeded from (seed, epoch, rank), so a run resumed from the
+checkpoint of epoch k ends bit-identical to an uninterrupted one.
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import pickle
+import random
+import re
+import sys
+import time
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from . import fileio, grasp, profiles
+
+CHECKPOINT_FORMAT = "adapgrasp-lite-checkpoint"
+CHECKPOINT_VERSION = 1
+MODELS = ("adapgrasp", "ggcnn", "grcnn", "tfgrasp")
+# Snapshot epochs for the Table III ablation: the paper evaluates at 10, 20, 30, 40, 50 of 50.
+SNAPSHOT_FRACTIONS = (0.2, 0.4, 0.6, 0.8, 1.0)
+# Uniform GAW of the "without FGW & GAW" targets (AdapGrasp Table V baseline).
+UNIFORM_GAW = 0.5
+
+
+class CheckpointError(ValueError):
+    """A file that is not one of our checkpoints, or one of another configuration."""
+
+
+# --------------------------------------------------------------------------------------------
+# Schedule
+# --------------------------------------------------------------------------------------------
+
+@dataclasses.dataclass(frozen=True)
+class Schedule:
+    """Optimiser and learning-rate schedule (AdamW, one step decay).
+
+    lr, lr_backbone   learning rates of the head/transformer and of parameters named `backbone.*`
+    weight_decay      AdamW weight decay
+    clip              max gradient norm (0 disables clipping)
+    batch_size        images per optimiser step, summed over all processes
+    drop_at           fraction of the epochs after which lr is multiplied by `gamma`
+                      (the paper: after epoch 20 of 50 = 0.4)
+    gamma             the decay factor
+    """
+
+    lr: float = 1e-4
+    lr_backbone: float = 1e-5
+    weight_decay: float = 1e-4
+    clip: float = 0.1
+    batch_size: int = 16
+    drop_at: float = 0.4
+    gamma: float = 0.1
+
+    def drop_epoch(self, epochs: int) -> int:
+        """Number of epochs run at the full lr: round(drop_at * epochs), at least 1."""
+        return max(1, int(round(self.drop_at * epochs)))
+
+    def lr_factor(self, epoch: int, epochs: int) -> float:
+        """Multiplier of the base lr in 0-based `epoch` of `epochs`."""
+        return 1.0 if epoch < self.drop_epoch(epochs) else self.gamma
+
+
+SCHEDULES = {
+    # The paper (Sec. IV.A and the official DINO configuration): a pretrained ResNet-50 backbone
+    # fine-tuned at a tenth of the transformer's lr.
+    "paper": Schedule(lr=1e-4, lr_backbone=1e-5, batch_size=16),
+    # The small CPU model learns its backbone from scratch in minutes: the backbone needs the full
+    # lr (a 1e-5 lr leaves a random backbone random), and a few hundred steps need a higher lr.
+    "cpu": Schedule(lr=2e-4, lr_backbone=2e-4, batch_size=8),
+    # GG-CNN-M / GR-CNN-M / TF-Grasp-M: trained from scratch, same optimiser and decay rule.
+    "baseline": Schedule(lr=1e-3, lr_backbone=1e-3, batch_size=8),
+}
+
+
+SCHEDULE_KEYS = tuple(f.name for f in dataclasses.fields(Schedule))
+
+
+def schedule_for(model: str, preset: str, config: dict | None = None) -> Schedule:
+    """The schedule of `model` with preset `preset`; schedule keys in `config` override it.
+
+    AdapGraspNet: `SCHEDULES["paper"]` or `SCHEDULES["cpu"]`. A baseline's default config carries
+    its own `lr`, `batch_size`, `weight_decay` (`baselines.default_config`), which win over
+    `SCHEDULES["baseline"]`.
+    """
+    if model == "adapgrasp":
+        base = SCHEDULES["paper" if preset == "paper" else "cpu"]
+    else:
+        base = SCHEDULES["baseline"]
+    over = {k: (config or {})[k] for k in SCHEDULE_KEYS if k in (config or {})}
+    if "lr" in over and "lr_backbone" not in over:
+        over["lr_backbone"] = over["lr"]
+    return dataclasses.replace(base, **over)
+
+
+# --------------------------------------------------------------------------------------------
+# Detectors
+# --------------------------------------------------------------------------------------------
+
+def _build_adapgrasp(config: dict):
+    from . import model as _model
+
+    return _model.AdapGraspNet(_model.ModelConfig.from_dict(config))
+
+
+def _build_baseline(name: str):
+    def build(config: dict):
+        from . import baselines
+
+        return baselines.build(name, config)
+
+    return build
+
+
+# name -> builder(config dict) -> detector. Tests add small detectors with monkeypatch.setitem.
+DETECTORS = {"adapgrasp": _build_adapgrasp, **{n: _build_baseline(n) for n in MODELS[1:]}}
+
+
+def build_detector(name: str, config: dict):
+    """The detector `name` built from its config dict (as stored in `detector.config`)."""
+    if name not in DETECTORS:
+        raise ValueError(f"unknown model {name!r}; choose one of {', '.join(DETECTORS)}")
+    return DETECTORS[name](dict(config))
+
+
+def resolve_config(model: str, config) -> tuple[str, dict]:
+    """(preset name, config dict) from a preset name, a dict, or a path to a JSON file.
+
+    For AdapGraspNet the presets are `model.PRESETS` ("cpu", "paper"); a baseline has one
+    default (`baselines.default_config(name)`), used for any preset name.
+    """
+    if isinstance(config, dict):
+        return str(config.get("preset", "custom")), dict(config)
+    config = str(config)
+    if config.endswith(".json"):
+        p = Path(config)
+        if not p.exists():
+            raise FileNotFoundError(f"config file {p} does not exist")
+        try:
+            d = json.loads(p.read_text())
+        except json.JSONDecodeError as e:
+            raise ValueError(f"config file {p} is not valid JSON: {e}") from None
+        if not isinstance(d, dict):
+            raise ValueError(f"config file {p} must hold a JSON object")
+        return str(d.get("preset", p.stem)), d
+    if model == "adapgrasp":
+        from . import model as _model
+
+        if config not in _model.PRESETS:
+            raise ValueError(f"unknown AdapGraspNet preset {config!r}; choose one of {', '.join(_model.PRESETS)}")
+        return config, _model.ModelConfig.preset(config).to_dict()
+    if model in MODELS:
+        from . import baselines
+
+        return config, dict(baselines.default_config(model))
+    # test detectors registered in DETECTORS carry their own default
+    return config, {}
+
+
+def _apply_dn(model: str, config: dict, dn: bool) -> dict:
+    """The config with grasp noise queries switched off when `dn` is False (AdapGraspNet only)."""
+    if dn:
+        return config
+    if model != "adapgrasp":
+        raise ValueError(f"--no-dn applies to AdapGraspNet only, not to {model!r}")
+    out = dict(config)
+    out["use_dn"] = False
+    return out
+
+
+# --------------------------------------------------------------------------------------------
+# Checkpoints
+# --------------------------------------------------------------------------------------------
+
+def _rng_state() -> dict:
+    """The torch, numpy and python RNG states as tensors and plain data."""
+    keys, pos, has_gauss, cached = np.random.get_state()[1:]
+    py = random.getstate()
+    state = {
+        "torch": torch.get_rng_state(),
+        "numpy_keys": torch.from_numpy(np.asarray(keys, dtype=np.int64)),
+        "numpy_pos": int(pos), "numpy_has_gauss": int(has_gauss), "numpy_cached": float(cached),
+        "python": torch.tensor(py[1], dtype=torch.int64), "python_version": int(py[0]),
+    }
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def _set_rng_state(state: dict) -> None:
+    torch.set_rng_state(state["torch"])
+    np.random.set_state(("MT19937", state["numpy_keys"].numpy().astype(np.uint32), state["numpy_pos"],
+                         state["numpy_has_gauss"], state["numpy_cached"]))
+    random.setstate((state["python_version"], tuple(int(v) for v in state["python"].tolist()), None))
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def _seed_epoch(seed: int, epoch: int, rank: int) -> None:
+    """Seed torch, numpy and python from (seed, epoch, rank): an epoch's randomness never depends
+    on what ran before it, which makes resuming exact."""
+    s = int(np.random.SeedSequence([seed, epoch, rank]).generate_state(1)[0])
+    torch.manual_seed(s)
+    np.random.seed(s)
+    random.seed(s)
+
+
+def save_checkpoint(path, obj: dict) -> None:
+    """Write a checkpoint dict atomically (a failure leaves the previous file intact)."""
+    with fileio.atomic_path(path) as tmp:
+        torch.save(obj, tmp)
+
+
+def load_checkpoint(path) -> dict:
+    """Load one of our checkpoints with `weights_only=True`; a clear CheckpointError otherwise."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"checkpoint {path} does not exist")
+    if path.is_dir():
+        raise CheckpointError(f"{path} is a folder; pass RUN/checkpoint.pt")
+    if not zipfile.is_zipfile(path):  # torch.save writes a zip archive
+        raise CheckpointError(f"{path} is not a readable torch checkpoint (not a torch.save archive)")
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=True)
+    except pickle.UnpicklingError as e:
+        why = re.search(r"Unsupported global: GLOBAL (\S+)", str(e))
+        raise CheckpointError(f"{path} is not an adapgrasp-lite checkpoint: it holds Python objects that "
+                              f"safe (weights_only) loading refuses"
+                              + (f" ({why.group(1)})" if why else "")) from None
+    except (RuntimeError, EOFError, OSError, ValueError) as e:
+        raise CheckpointError(f"{path} is not a readable torch checkpoint ({type(e).__name__}: "
+                              f"{str(e).strip().splitlines()[0] if str(e).strip() else ''})") from None
+    if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
+        raise CheckpointError(f"{path} is not an adapgrasp-lite checkpoint (no '{CHECKPOINT_FORMAT}' format tag)")
+    if ck.get("version") != CHECKPOINT_VERSION:
+        raise CheckpointError(f"{path} has checkpoint version {ck.get('version')}, this code reads {CHECKPOINT_VERSION}")
+    for key in ("model_name", "config", "model", "epoch", "settings"):
+        if key not in ck:
+            raise CheckpointError(f"{path} lacks the field {key!r}")
+    return ck
+
+
+def detector_from_checkpoint(ck: dict, path="checkpoint"):
+    """Rebuild the detector of a loaded checkpoint dict and load its weights (CPU, train mode)."""
+    try:
+        det = build_detector(ck["model_name"], ck["config"])
+    except (TypeError, ValueError, KeyError) as e:
+        raise CheckpointError(f"{path} was written for another model configuration: cannot build "
+                              f"{ck['model_name']!r} from its config ({e})") from None
+    missing, unexpected = _state_mismatch(det, ck["model"])
+    if missing or unexpected:
+        raise CheckpointError(f"{path} was written for another model configuration: "
+                              f"missing weights {missing[:3]}, unexpected weights {unexpected[:3]}")
+    try:
+        det.load_state_dict(ck["model"])
+    except RuntimeError as e:
+        raise CheckpointError(f"{path} was written for another model configuration: "
+                              f"{str(e).splitlines()[0]} ...") from None
+    return det
+
+
+def _state_mismatch(module, state: dict):
+    own = set(module.state_dict().keys())
+    got = set(state.keys())
+    return sorted(own - got), sorted(got - own)
+
+
+def _settings_diff(a: dict, b: dict) -> list[str]:
+    keys = sorted(set(a) | set(b))
+    return [f"{k}: {a.get(k)!r} != {b.get(k)!r}" for k in keys if a.get(k) != b.get(k)]
+
+
+def _jsonable(obj):
+    """`obj` round-tripped through JSON (tuples -> lists), so that settings compare equal after loading."""
+    return json.loads(json.dumps(obj))
+
+
+# --------------------------------------------------------------------------------------------
+# Data
+# --------------------------------------------------------------------------------------------
+
+class FlipAndTargets(torch.utils.data.Dataset):
+    """Wraps an AdapGraspDataset (built without flips): per-epoch horizontal flips and target edits.
+
+    The flips are drawn here, one per image index from a generator seeded by (seed, epoch), so
+    that they depend on nothing but the epoch (exact resume, the same flips in every process).
+    With `fgw_gaw=False` the targets get FGW = w and a uniform GAW (the Table V baseline).
+    """
+
+    def __init__(self, base, seed: int, hflip: bool = True, fgw_gaw: bool = True):
+        self.base, self.seed, self.hflip, self.fgw_gaw = base, seed, hflip, fgw_gaw
+        self.flips = torch.zeros(len(base), dtype=torch.bool)
+
+    def set_epoch(self, epoch: int) -> None:
+        if self.hflip:
+            g = torch.Generator().manual_seed(int(np.random.SeedSequence([self.seed, epoch, 7]).generate_state(1)[0]))
+            self.flips = torch.rand(len(self.base), generator=g) < 0.5
+
+    def __len__(self):
+        return len(self.base)
+
+    def __getitem__(self, i):
+        image, target = self.base[i]
+        target = dict(target)
+        g = target["grasps"].numpy().astype(np.float64)
+        if bool(self.flips[i]):
+            image = torch.flip(image, dims=[-1])
+            w0 = float(target["orig_size"][1])
+            g = grasp.hflip(g, w0) if len(g) else g
+        if not self.fgw_gaw and len(g):
+            g = g.copy()
+            g[:, grasp.FGW] = g[:, grasp.W]
+            g[:, grasp.GAW] = UNIFORM_GAW
+        target["grasps"] = torch.as_tensor(g, dtype=torch.float32).reshape(-1, 7)
+        return image, target
+
+
+def _dataset(data, split: str, input_size):
+    from . import datasets
+
+    return datasets.AdapGraspDataset(data, split, input_size=tuple(input_size), hflip=False)
+
+
+def _to_device(targets, device):
+    return [{k: (v.to(device) if torch.is_tensor(v) else v) for k, v in t.items()} for t in targets]
+
+
+# --------------------------------------------------------------------------------------------
+# Distributed helpers
+# --------------------------------------------------------------------------------------------
+
+def _dist_setup():
+    """(rank, world, device); initialises torch.distributed under torchrun (WORLD_SIZE > 1)."""
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world > 1 and not torch.distributed.is_initialized():
+        backend = "nccl" if torch.cuda.is_available() else "gloo"
+        torch.distributed.init_process_group(backend=backend)
+    rank = torch.distributed.get_rank() if world > 1 else 0
+    if torch.cuda.is_available():
+        local = int(os.environ.get("LOCAL_RANK", "0"))
+        torch.cuda.set_device(local)
+        device = torch.device("cuda", local)
+    else:
+        device = torch.device("cpu")
+    return rank, world, device
+
+
+def _barrier(world):
+    if world > 1:
+        torch.distributed.barrier()
+
+
+class _LossModule(torch.nn.Module):
+    """DistributedDataParallel synchronises gradients through `forward`; the contract's entry
+    point is `loss`, so this wrapper's forward is the detector's loss."""
+
+    def __init__(self, detector):
+        super().__init__()
+        self.detector = detector
+
+    def forward(self, images, targets):
+        return self.detector.loss(images, targets)
+
+
+# --------------------------------------------------------------------------------------------
+# Training
+# --------------------------------------------------------------------------------------------
+
+def _param_groups(detector, sched: Schedule):
+    backbone = [p for n, p in detector.named_parameters() if p.requires_grad and n.startswith("backbone.")]
+    rest = [p for n, p in detector.named_parameters() if p.requires_grad and not n.startswith("backbone.")]
+    groups = [{"params": rest, "lr": sched.lr, "name": "head"}]
+    if backbone:
+        groups.append({"params": backbone, "lr": sched.lr_backbone, "name": "backbone"})
+    return groups
+
+
+def _set_lr(opt, sched: Schedule, epoch: int, epochs: int) -> None:
+    # A hand-written step rule instead of MultiStepLR: its state holds a collections.Counter,
+    # which weights_only loading refuses; the rule is one line and its state is the epoch.
+    f = sched.lr_factor(epoch, epochs)
+    for g in opt.param_groups:
+        g["lr"] = (sched.lr_backbone if g.get("name") == "backbone" else sched.lr) * f
+
+
+def snapshot_epochs(epochs: int) -> list[int]:
+    """1-based epochs that keep a model-only snapshot: 20/40/60/80/100% of the run."""
+    return sorted({max(1, int(round(f * epochs))) for f in SNAPSHOT_FRACTIONS})
+
+
+def train(model: str = "adapgrasp", data=None, out=None, config="cpu", profile: str = "book",
+          epochs: int | None = None, seed: int = 0, resume: bool = False, dn: bool = True,
+          fgw_gaw: bool = True, progress: bool = True, eval_every: int = 1) -> Path:
+    """Train `model` on the dataset folder `data` into the run folder `out`; return the final checkpoint.
+
+    `config` is a preset name ("cpu" | "paper"), a config dict or a JSON file; `profile` sets the
+    number of epochs (`profiles.get(profile).epochs`, overridden by `epochs`). If `out` holds a
+    finished run with the same settings it is returned at once; `resume=True` continues from
+    `out/checkpoint.pt`. Under torchrun every process calls this; only rank 0 writes.
+    """
+    from tqdm import tqdm
+
+    if data is None or out is None:
+        raise ValueError("train needs data= (dataset folder) and out= (run folder)")
+    data, out = Path(data), Path(out)
+    if not data.exists():
+        raise FileNotFoundError(f"dataset folder {data} does not exist")
+    prof = profiles.get(profile)
+    epochs = int(prof.epochs if epochs is None else epochs)
+    if epochs < 1:
+        raise ValueError(f"epochs must be >= 1, got {epochs}")
+    preset, cfg = resolve_config(model, config)
+    cfg = _apply_dn(model, cfg, dn)
+    sched = schedule_for(model, preset, cfg)
+
+    rank, world, device = _dist_setup()
+    from . import artifacts
+
+    settings = _jsonable({
+        "model": model, "config": cfg, "preset": preset, "profile": profile, "epochs": epochs,
+        "seed": seed, "dn": dn, "fgw_gaw": fgw_gaw, "schedule": dataclasses.asdict(sched),
+        "dataset": artifacts.dataset_settings(data), "world_size": world, "hflip": True,
+    })
+    final = out / "checkpoint.pt"
+
+    # A run with the same settings is finished (return it) or continued: continuing ends
+    # bit-identical to a fresh run, so "trains what is missing" and --resume share one path.
+    # `resume=True` insists on continuing; a run of other settings is then an error, while without
+    # it the folder is trained anew (the book's cache after a preset changed).
+    start_epoch, history, ck = 0, [], None
+    if final.exists():
+        ck = load_checkpoint(final)
+        diff = _settings_diff(ck["settings"], settings)
+        if diff and resume:
+            raise CheckpointError(f"{final} is a run of another configuration; cannot resume it with these "
+                                  f"settings ({'; '.join(diff[:4])})")
+        if diff:
+            if rank == 0:
+                print(f"note: {out} held a run with other settings ({'; '.join(diff[:2])}); training anew",
+                      file=sys.stderr)
+            ck = None
+        elif ck["epoch"] >= epochs:
+            return final
+    elif resume:
+        raise FileNotFoundError(f"--resume: {final} does not exist")
+
+    torch.manual_seed(seed)
+    detector = build_detector(model, cfg)
+    if ck is not None:
+        detector = detector_from_checkpoint(ck, final)
+    detector.to(device)
+    opt = torch.optim.AdamW(_param_groups(detector, sched), lr=sched.lr, weight_decay=sched.weight_decay)
+    if ck is not None:
+        opt.load_state_dict(ck["optimizer"])
+        start_epoch, history = int(ck["epoch"]), list(ck.get("history", []))
+        _set_rng_state(ck["rng"])
+
+    input_size = tuple(cfg.get("input_size", detector.config["input_size"]))
+    base = _dataset(data, "train", input_size)
+    if len(base) == 0:
+        raise ValueError(f"{data}: the train split holds no images")
+    train_set = FlipAndTargets(base, seed=seed, hflip=True, fgw_gaw=fgw_gaw)
+    from . import datasets
+
+    sampler = torch.utils.data.DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True,
+                                                  seed=seed, drop_last=False)
+    per_proc = max(1, sched.batch_size // world)
+    loader = torch.utils.data.DataLoader(train_set, batch_size=per_proc, sampler=sampler, num_workers=0,
+                                         collate_fn=datasets.collate, drop_last=False)
+    net = (torch.nn.parallel.DistributedDataParallel(_LossModule(detector), find_unused_parameters=True)
+           if world > 1 else _LossModule(detector))
+
+    snaps = snapshot_epochs(epochs)
+    bar = tqdm(total=(epochs - start_epoch) * len(loader), disable=not progress or rank != 0,
+               desc=f"train {model}", unit="batch", file=sys.stderr, dynamic_ncols=True, mininterval=1.0)
+    for epoch in range(start_epoch, epochs):
+        _seed_epoch(seed, epoch, rank)
+        sampler.set_epoch(epoch)
+        train_set.set_epoch(epoch)
+        _set_lr(opt, sched, epoch, epochs)
+        detector.train()
+        sums, n_seen, t0 = {}, 0, time.perf_counter()
+        for images, targets in loader:
+            images = images.to(device)
+            losses = net(images, _to_device(targets, device))
+            loss = losses["loss"]
+            if not torch.isfinite(loss):
+                raise FloatingPointError(f"epoch {epoch + 1}: the loss is {loss.item()} (not finite); lower the lr")
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            if sched.clip > 0:
+                torch.nn.utils.clip_grad_norm_(detector.parameters(), sched.clip)
+            opt.step()
+            b = images.shape[0]
+            n_seen += b
+            for k, v in losses.items():
+                sums[k] = sums.get(k, 0.0) + float(v.detach()) * b
+            bar.update(1)
+            bar.set_postfix(epoch=f"{epoch + 1}/{epochs}", loss=f"{loss.item():.3f}")
+        if world > 1:  # sum the logged losses and image counts over processes
+            keys = sorted(sums)
+            t = torch.tensor([sums[k] for k in keys] + [float(n_seen)], dtype=torch.float64, device=device)
+            torch.distributed.all_reduce(t)
+            sums, n_seen = dict(zip(keys, t[:-1].tolist())), int(t[-1].item())
+        dt = time.perf_counter() - t0
+        row = {"epoch": epoch + 1, "lr": opt.param_groups[0]["lr"],
+               "lr_backbone": next((g["lr"] for g in opt.param_groups if g.get("name") == "backbone"), None),
+               **{k: v / max(n_seen, 1) for k, v in sorted(sums.items())},
+               "epoch_time_s": round(dt, 3), "images_per_s": round(n_seen / dt, 2) if dt > 0 else None}
+        if rank == 0:
+            if eval_every and ((epoch + 1) % eval_every == 0 or epoch + 1 == epochs):
+                row["val"] = _val_metrics(detector, data, input_size)
+            history.append(_jsonable(row))
+            rng = _rng_state()
+            state = {k: v.detach().cpu() for k, v in detector.state_dict().items()}
+            if (epoch + 1) in snaps:
+                save_checkpoint(out / f"checkpoint_epoch{epoch + 1:02d}.pt", {
+                    "format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "model_name": model,
+                    "config": _jsonable(detector.config), "settings": settings, "epoch": epoch + 1,
+                    "model": state, "history": history})
+            save_checkpoint(final, {
+                "format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "model_name": model,
+                "config": _jsonable(detector.config), "settings": settings, "epoch": epoch + 1,
+                "model": state, "optimizer": opt.state_dict(),
+                "scheduler": {"rule": "step", "drop_epoch": sched.drop_epoch(epochs), "gamma": sched.gamma,
+                              "epoch": epoch + 1},
+                "rng": rng, "history": history})
+            fileio.write_text(out / "log.jsonl", "".join(json.dumps(r, sort_keys=True) + "\n" for r in history))
+        _barrier(world)
+    bar.close()
+    return final
+
+
+def _val_metrics(detector, data, input_size) -> dict:
+    """GP, recall, FW-MAE, FW-MRE, top-1 on the val split (empty dict when it has no images)."""
+    from . import evaluate as _evaluate
+
+    val = _dataset(data, "val", input_size)
+    if len(val) == 0:
+        return {}
+    res = _evaluate.evaluate(detector, data, "val", dataset=val, pr_curve=False)
+    was = detector.training
+    detector.train(was)
+    return {k: res[k] for k in _evaluate.METRIC_KEYS if k in res}
+
+
+def read_log(run) -> list[dict]:
+    """The per-epoch rows of `RUN/log.jsonl` (a run folder or the log file itself)."""
+    p = Path(run)
+    if p.is_dir():
+        p = p / "log.jsonl"
+    rows = []
+    for i, line in enumerate(p.read_text().splitlines(), 1):
+        if line.strip():
+            try:
+                rows.append(json.loads(line))
+            except json.JSONDecodeError as e:
+                raise ValueError(f"{p}:{i}: not a JSON line ({e})") from None
+    return rows
+
+
+# --------------------------------------------------------------------------------------------
+# Command line
+# --------------------------------------------------------------------------------------------
+
+def _fail(msg: str, rc: int = 1) -> int:
+    print(f"error: {msg}", file=sys.stderr)
+    return rc
+
+
+def main(args) -> int:
+    """`adapgrasp train ...`: see `cli.py`."""
+    try:
+        path = train(model=args.model, data=args.data, out=args.out, config=args.config, profile=args.profile,
+                     epochs=args.epochs, seed=args.seed, resume=args.resume, dn=not args.no_dn,
+                     fgw_gaw=not args.no_fgw_gaw, progress=True)
+    except (FileNotFoundError, CheckpointError, ValueError) as e:
+        return _fail(str(e))
+    if int(os.environ.get("RANK", "0")) == 0:
+        print(path)
+    if torch.distributed.is_available() and torch.distributed.is_initialized():
+        torch.distributed.destroy_process_group()
+    return 0
+
+
+def evaluate_main(args) -> int:
+    from . import evaluate as _evaluate
+
+    return _evaluate.evaluate_main(args)
+
+
+def predict_main(args) -> int:
+    from . import evaluate as _evaluate
+
+    return _evaluate.predict_main(args)
+
+
+def evaluate(detector, data=None, split: str = "test", threshold: float = 0.5, batch_size: int = 8, **kw) -> dict:
+    """`evaluate.evaluate`: GP, recall, FW-MAE, FW-MRE, top-1 and the PR curve on a split."""
+    from . import evaluate as _evaluate
+
+    return _evaluate.evaluate(detector, data, split, threshold=threshold, batch_size=batch_size, **kw)
+
+
+def load_detector(checkpoint):
+    """`evaluate.load_detector`: the checkpoint's detector in eval mode."""
+    from . import evaluate as _evaluate
+
+    return _evaluate.load_detector(checkpoint)
