@@ -131,7 +131,8 @@ def test_chunking_gives_the_same_result(monkeypatch):
     full = geometry.rotated_iou(a, b)
     monkeypatch.setattr(geometry, "_PAIR_CHUNK", 7)
     monkeypatch.setattr(geometry, "_PREFILTER_ELEMENTS", 100)
-    np.testing.assert_array_equal(geometry.rotated_iou(a, b), full)
+    # Equal up to summation order (chunks pad polygons to different widths).
+    np.testing.assert_allclose(geometry.rotated_iou(a, b), full, rtol=0, atol=1e-13)
 
 
 def test_empty_inputs():

@@ -19,9 +19,9 @@ from __future__ import annotations
 import numpy as np
 
 # Bounds on temporary memory: rows of `a` per pre-filter block (block * M distances) and
-# candidate pairs clipped at once (each pair holds a few arrays of at most ~16 floats).
+# candidate pairs clipped at once (small enough for the temporaries to stay in cache).
 _PREFILTER_ELEMENTS = 1 << 21
-_PAIR_CHUNK = 1 << 16
+_PAIR_CHUNK = 1 << 12
 
 
 def as_boxes(boxes, name: str = "boxes") -> np.ndarray:
@@ -54,86 +54,126 @@ def box_area(boxes) -> np.ndarray:
     return a[:, 2] * a[:, 3]
 
 
-def _corners(a: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """(N, 5) -> corner x and y, each (N, 4), in order around the rectangle."""
-    c, s = np.cos(a[:, 4]), np.sin(a[:, 4])
-    hw, hh = a[:, 2] / 2, a[:, 3] / 2
-    # Corner offsets in the rectangle's own frame (u along theta, v across).
-    su = np.array([-1.0, 1.0, 1.0, -1.0])
-    sv = np.array([-1.0, -1.0, 1.0, 1.0])
-    du = su[None, :] * hw[:, None]
-    dv = sv[None, :] * hh[:, None]
-    x = a[:, 0:1] + du * c[:, None] - dv * s[:, None]
-    y = a[:, 1:2] + du * s[:, None] + dv * c[:, None]
-    return x, y
+# Corner offsets of a rectangle in its own frame, in order around it, as multiples of
+# (w/2, h/2). Points are complex numbers u + iv throughout, so that one array holds both
+# coordinates and a rotation by phi is a product with exp(i phi).
+_CORNER_U = np.array([-1.0, 1.0, 1.0, -1.0])
+_CORNER_V = np.array([-1.0, -1.0, 1.0, 1.0])
 
 
-def _clip_halfplane(x: np.ndarray, y: np.ndarray, n: np.ndarray, s: np.ndarray):
-    """One Sutherland-Hodgman step on P padded polygons.
+def _corners(a: np.ndarray) -> np.ndarray:
+    """(N, 5) -> corners (N, 4) as complex x + iy, in order around each rectangle."""
+    local = _CORNER_U * (a[:, 2:3] / 2) + 1j * (_CORNER_V * (a[:, 3:4] / 2))
+    return (a[:, 0] + 1j * a[:, 1])[:, None] + local * np.exp(1j * a[:, 4])[:, None]
 
-    x, y: (P, K) vertices, of which the first n[p] are valid; s: (P, K) signed distance to
-    the clipping line, inside where s >= 0. Returns (x, y, n) of the clipped polygons,
-    padded to the largest vertex count in the batch (K + 1 for convex input).
-    """
-    P, K = x.shape
-    idx = np.arange(K)[None, :]
-    valid = idx < n[:, None]
-    nxt = np.where(idx + 1 < n[:, None], idx + 1, 0)
-    xn = np.take_along_axis(x, nxt, axis=1)
-    yn = np.take_along_axis(y, nxt, axis=1)
-    sn = np.take_along_axis(s, nxt, axis=1)
+
+def _next(z: np.ndarray) -> np.ndarray:
+    """The following slot of every slot, cyclically: (P, K) -> (P, K)."""
+    return np.concatenate([z[:, 1:], z[:, :1]], axis=1)
+
+
+def _widen(z: np.ndarray, width: int) -> np.ndarray:
+    """Padded polygons (P, K) -> (P, width >= K), the new slots copies of vertex 0."""
+    K = z.shape[1]
+    if width == K:
+        return z
+    return np.concatenate([z, np.repeat(z[:, :1], width - K, axis=1)], axis=1)
+
+
+def _clip_rows(z: np.ndarray, n: np.ndarray, s: np.ndarray):
+    """Sutherland-Hodgman step on every row (see `_clip_halfplane`)."""
+    P, K = z.shape
+    valid = np.arange(K)[None, :] < n[:, None]
+    zn, sn = _next(z), _next(s)
     inside, inside_n = s >= 0, sn >= 0
     keep = valid & inside
     cross = valid & (inside != inside_n)
     # Where the edge crosses the line, s and sn have opposite signs, so s - sn != 0.
     with np.errstate(divide="ignore", invalid="ignore"):
         t = np.where(cross, s / (s - sn), 0.0)
-    xc = x + t * (xn - x)
-    yc = y + t * (yn - y)
     # Candidates in polygon order: vertex i (if inside), then the crossing on edge i -> i+1.
-    cand_x = np.stack([x, xc], axis=2).reshape(P, 2 * K)
-    cand_y = np.stack([y, yc], axis=2).reshape(P, 2 * K)
+    cand = np.stack([z, z + t * (zn - z)], axis=2).reshape(P, 2 * K)
     mask = np.stack([keep, cross], axis=2).reshape(P, 2 * K)
-    dest = np.cumsum(mask, axis=1) - 1
+    dest = np.cumsum(mask, axis=1, dtype=np.int32) - 1
     n_out = dest[:, -1] + 1
-    width = max(int(n_out.max()) if P else 0, 1)
-    rows, cols = np.nonzero(mask)
-    out_x = np.zeros((P, width))
-    out_y = np.zeros((P, width))
-    out_x[rows, dest[rows, cols]] = cand_x[rows, cols]
-    out_y[rows, dest[rows, cols]] = cand_y[rows, cols]
-    return out_x, out_y, n_out
+    width = max(int(n_out.max()), 1)
+    # Scatter the kept candidates to their slots; dropped ones go to a spare last column.
+    flat = np.where(mask, dest, width) + (np.arange(P, dtype=np.int64) * (width + 1))[:, None]
+    out = np.zeros((P, width + 1), dtype=np.complex128)
+    out.reshape(-1)[flat.reshape(-1)] = cand.reshape(-1)
+    pad = np.arange(width)[None, :] >= n_out[:, None]
+    return np.where(pad, out[:, :1], out[:, :width]), n_out
 
 
-def _shoelace(x: np.ndarray, y: np.ndarray, n: np.ndarray) -> np.ndarray:
-    """Unsigned area of P padded polygons (P, K) with n valid vertices each -> (P,)."""
-    K = x.shape[1]
-    idx = np.arange(K)[None, :]
-    valid = idx < n[:, None]
-    nxt = np.where(idx + 1 < n[:, None], idx + 1, 0)
-    xn = np.take_along_axis(x, nxt, axis=1)
-    yn = np.take_along_axis(y, nxt, axis=1)
-    cross = np.where(valid, x * yn - xn * y, 0.0)
-    return 0.5 * np.abs(cross.sum(axis=1))
+def _clip_halfplane(z: np.ndarray, n: np.ndarray, s: np.ndarray):
+    """One Sutherland-Hodgman step on P padded polygons.
+
+    z: (P, K) complex vertices, of which the first n[p] are valid and the rest copies of
+    vertex 0 (so the slot after the last vertex closes the polygon); s: (P, K) signed
+    distance of each slot to the clipping line, inside where s >= 0. Returns (z, n) of the
+    clipped polygons in the same padded form, as wide as the largest vertex count in the
+    batch (K + 1 for convex input). Only rows with a vertex outside are clipped; `z` may be
+    modified in place.
+    """
+    K = z.shape[1]
+    valid = np.arange(K)[None, :] < n[:, None]
+    todo = (valid & (s < 0)).any(axis=1)
+    if not todo.any():
+        return z, n
+    if todo.all():
+        return _clip_rows(z, n, s)
+    cz, cn = _clip_rows(z[todo], n[todo], s[todo])
+    width = max(K, cz.shape[1])
+    z, n = _widen(z, width), n.copy()
+    z[todo], n[todo] = _widen(cz, width), cn
+    return z, n
 
 
-def _pair_intersection(ax: np.ndarray, ay: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Intersection areas of P pairs: corners of A (P, 4) each, rectangles B (P, 5) -> (P,).
+def _shoelace(z: np.ndarray) -> np.ndarray:
+    """Unsigned area of P padded polygons (P, K) complex (padding = copies of vertex 0) -> (P,).
+
+    Im(conj(z_i) z_{i+1}) = x_i y_{i+1} - x_{i+1} y_i; the padding only adds zero-length
+    edges, which contribute nothing.
+    """
+    return 0.5 * np.abs((np.conj(z) * _next(z)).imag.sum(axis=1))
+
+
+def _separated(a: np.ndarray, b: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """Separating-axis test for P pairs of rectangles (P, 5); z: A's corners in B's frame.
+
+    True where an axis of A or B separates them (exact for convex shapes), so the pair has
+    no overlap and need not be clipped.
+    """
+    hwb, hhb = b[:, 2] / 2, b[:, 3] / 2
+    u, v = z.real, z.imag
+    sep = (u.min(1) > hwb) | (u.max(1) < -hwb) | (v.min(1) > hhb) | (v.max(1) < -hhb)
+    # A's axes: project the centre offset and B's half-extents onto them.
+    ca, sa = np.cos(a[:, 4]), np.sin(a[:, 4])
+    dx, dy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
+    dc, ds = np.abs(np.cos(b[:, 4] - a[:, 4])), np.abs(np.sin(b[:, 4] - a[:, 4]))
+    sep |= np.abs(dx * ca + dy * sa) > a[:, 2] / 2 + hwb * dc + hhb * ds
+    sep |= np.abs(-dx * sa + dy * ca) > a[:, 3] / 2 + hwb * ds + hhb * dc
+    return sep
+
+
+def _pair_intersection(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Intersection areas of P pairs of rectangles a (P, 5), b (P, 5) -> (P,).
 
     A is clipped in B's own frame, where B is the axis-aligned box |u| <= w/2, |v| <= h/2;
     coordinates relative to B's centre also keep the shoelace sums small and accurate.
     """
-    c, s = np.cos(b[:, 4])[:, None], np.sin(b[:, 4])[:, None]
-    dx, dy = ax - b[:, 0:1], ay - b[:, 1:2]
-    u = dx * c + dy * s
-    v = -dx * s + dy * c
+    z = (_corners(a) - (b[:, 0] + 1j * b[:, 1])[:, None]) * np.exp(-1j * b[:, 4])[:, None]
+    out = np.zeros(len(b))
+    live = ~_separated(a, b, z)
+    z, b = z[live], b[live]
     hw, hh = (b[:, 2] / 2)[:, None], (b[:, 3] / 2)[:, None]
     n = np.full(len(b), 4)
-    u, v, n = _clip_halfplane(u, v, n, hw - u)
-    u, v, n = _clip_halfplane(u, v, n, u + hw)
-    u, v, n = _clip_halfplane(u, v, n, hh - v)
-    u, v, n = _clip_halfplane(u, v, n, v + hh)
-    return _shoelace(u, v, n)
+    z, n = _clip_halfplane(z, n, hw - z.real)
+    z, n = _clip_halfplane(z, n, z.real + hw)
+    z, n = _clip_halfplane(z, n, hh - z.imag)
+    z, n = _clip_halfplane(z, n, z.imag + hh)
+    out[live] = _shoelace(z)
+    return out
 
 
 def candidate_pairs(a, b) -> tuple[np.ndarray, np.ndarray]:
@@ -163,11 +203,14 @@ def rotated_intersection_area(a, b) -> np.ndarray:
     out = np.zeros((len(a), len(b)), dtype=np.float64)
     if len(a) == 0 or len(b) == 0:
         return out
-    ax, ay = _corners(a)
     ii, jj = candidate_pairs(a, b)
     for start in range(0, len(ii), _PAIR_CHUNK):
         i, j = ii[start:start + _PAIR_CHUNK], jj[start:start + _PAIR_CHUNK]
-        out[i, j] = _pair_intersection(ax[i], ay[i], b[j])
+        # The area is symmetric; clipping the smaller rectangle by the larger needs fewer
+        # clipping steps (a contained rectangle needs none).
+        ai, bj = a[i], b[j]
+        swap = (ai[:, 2] * ai[:, 3] > bj[:, 2] * bj[:, 3])[:, None]
+        out[i, j] = _pair_intersection(np.where(swap, bj, ai), np.where(swap, ai, bj))
     # Round-off can put an intersection a few ulps above the smaller area.
     return np.minimum(out, np.minimum((a[:, 2] * a[:, 3])[:, None], (b[:, 2] * b[:, 3])[None, :]))
 
@@ -195,9 +238,9 @@ def rasterized_iou(a_row, b_row, shape) -> float:
 
     boxes = as_boxes(np.stack([np.asarray(a_row, dtype=np.float64)[:5],
                                np.asarray(b_row, dtype=np.float64)[:5]]), "rasterized_iou input")
-    x, y = _corners(boxes)
+    z = _corners(boxes)
     shift = 8  # sub-pixel vertex precision (fixed point, 1/256 px), like skimage's float vertices
-    pts = np.round(np.stack([x, y], axis=2) * (1 << shift)).astype(np.int32)
+    pts = np.round(np.stack([z.real, z.imag], axis=2) * (1 << shift)).astype(np.int32)
     h, w = int(shape[0]), int(shape[1])
     ma = np.zeros((h, w), dtype=np.uint8)
     mb = np.zeros((h, w), dtype=np.uint8)
