@@ -1,0 +1,512 @@
+"""High-clutter tray scenes for the safety-optimized strategy (safety paper, Tables I and II).
+
+A `ClutterWorld` is a PyBullet world (DIRECT, CPU renderer) with
+
+    a table (z = 0) and a tray on it, 10 objects dropped into the tray so that they pile up,
+    a camera looking straight down from `camera_height` metres (eye-to-hand, as the paper's D415),
+    optionally a hand-like object (palm, four fingers, thumb and forearm, skin-coloured) held above
+    the pile, optionally carrying an ArUco marker (a textured quad on the back of the palm).
+
+Units: metres, radians; world z up; the camera frame and pixels follow `camera` (OpenCV).
+
+Trials (Table I): detect on the rendered frame, let `safety.SafetyStrategy` pick (with or without
+depth prioritization), plan the grasp with AdapGrasp's Algorithm 1 steps (`execution.plan_grasp`:
+ExtractDepth, PixelToCamera, ProjectWidthToRobot), then a floating parallel-jaw gripper opens to w,
+descends, closes to FGW and lifts. A collision is any contact between a gripper link and an object
+other than the target (the instance under the grasp centre) during the descent and the closing
+(`p.getContactPoints`). A grasp succeeds when an object rises with the gripper.
+
+The gripper here is a small floating two-finger multibody (palm + two prismatic fingers) driven
+by a fixed constraint; it is written for this module because a collision test needs the fingers'
+real volume during a descent into a pile, and the grasp outcome only needs "lifted or not".
+"""
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import tempfile
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from . import camera
+
+SKIN = (0.87, 0.67, 0.55, 1.0)
+PALETTE = [(0.85, 0.2, 0.2, 1), (0.2, 0.55, 0.85, 1), (0.95, 0.8, 0.2, 1), (0.3, 0.7, 0.3, 1),
+           (0.6, 0.3, 0.7, 1), (0.95, 0.55, 0.15, 1), (0.15, 0.15, 0.15, 1), (0.2, 0.75, 0.75, 1),
+           (0.55, 0.35, 0.2, 1), (0.9, 0.9, 0.9, 1)]
+MARKER_DICT = "DICT_4X4_50"
+MARKER_ID = 7
+
+
+@dataclass(frozen=True)
+class WorldConfig:
+    """Geometry of the clutter set-up (metres, degrees, pixels)."""
+
+    width: int = 640
+    height: int = 480
+    fov_deg: float = 45.0
+    camera_height: float = 0.60      # camera above the table, looking straight down
+    near: float = 0.1
+    far: float = 2.0
+    tray_inner: float = 0.20         # inner side of the square tray
+    tray_wall: float = 0.05          # wall height
+    tray_thickness: float = 0.01
+    drop_height: tuple = (0.05, 0.25)  # objects are released this high above the tray floor
+    drop_spread: float = 0.045       # ... within this distance of the tray centre, so that they pile up
+    settle_steps: int = 360
+    marker_size: float = 0.05        # side of the black marker square on the palm
+    time_step: float = 1.0 / 240.0
+
+
+@dataclass
+class Frame:
+    """One rendered frame.
+
+    rgb (H, W, 3) uint8; depth (H, W) float32 metres (camera z); mask (H, W) int32 instance ids
+    (0 = background, table or tray; i = objects[i - 1]; `hand_id` for the hand and its marker).
+    """
+
+    rgb: np.ndarray
+    depth: np.ndarray
+    mask: np.ndarray
+    hand_id: int = -1
+
+
+def _obj_quad(path: str) -> None:
+    """A unit square in z = 0 with texture coordinates, as an OBJ mesh (PyBullet maps textures on meshes)."""
+    with open(path, "w") as f:
+        f.write("v -0.5 -0.5 0\nv 0.5 -0.5 0\nv 0.5 0.5 0\nv -0.5 0.5 0\n"
+                "vt 0 0\nvt 1 0\nvt 1 1\nvt 0 1\nvn 0 0 1\n"
+                "f 1/1/1 2/2/1 3/3/1\nf 1/1/1 3/3/1 4/4/1\n")
+
+
+def marker_image(marker_id: int = MARKER_ID, pixels: int = 200, border: float = 0.25,
+                 dictionary: str = MARKER_DICT) -> np.ndarray:
+    """The printed marker: `cv2.aruco.generateImageMarker` with a white quiet zone of `border` x side, (N, N) uint8."""
+    import cv2
+
+    d = cv2.aruco.getPredefinedDictionary(getattr(cv2.aruco, dictionary))
+    m = cv2.aruco.generateImageMarker(d, marker_id, pixels)
+    pad = int(round(border * pixels))
+    out = np.full((pixels + 2 * pad, pixels + 2 * pad), 255, dtype=np.uint8)
+    out[pad:pad + pixels, pad:pad + pixels] = m
+    return out
+
+
+@dataclass(frozen=True)
+class HandPose:
+    """Where the hand is held: palm centre (x, y, z) world metres, yaw and tilt (roll, pitch) radians."""
+
+    x: float
+    y: float
+    z: float
+    yaw: float = 0.0
+    roll: float = 0.0
+    pitch: float = 0.0
+
+
+class ClutterWorld:
+    """A tray of piled objects under a top-down camera. Use as a context manager (disconnects)."""
+
+    def __init__(self, seed: int, n_objects: int = 10, config: WorldConfig = WorldConfig()):
+        import pybullet as p
+
+        self.p = p
+        self.config = config
+        self.rng = np.random.default_rng(seed)
+        self.client = p.connect(p.DIRECT)
+        self._tmp = tempfile.mkdtemp(prefix="adapgrasp_clutter_")
+        c = self.client
+        p.setGravity(0, 0, -9.81, physicsClientId=c)
+        p.setTimeStep(config.time_step, physicsClientId=c)
+        self.K = camera.intrinsics_from_fov(config.fov_deg, config.width, config.height)
+        self.cam_to_world = camera.look_at([0, 0, config.camera_height], [0, 0, 0], [0, 1, 0])
+        self._view = camera.view_matrix(self.cam_to_world)
+        self._proj = p.computeProjectionMatrixFOV(config.fov_deg, config.width / config.height,
+                                                  config.near, config.far)
+        self.static = [self._box([0.6, 0.6, 0.01], [0, 0, -0.01], (0.55, 0.5, 0.45, 1))]  # table, top at z=0
+        self._build_tray()
+        self.objects: list[int] = []
+        self.hand: int | None = None
+        self.marker: int | None = None
+        for _ in range(n_objects):
+            self._drop_object()
+            self.step(60)
+        self.step(config.settle_steps)
+        self.remove_outside()
+
+    # --- building ---------------------------------------------------------------------------
+    def _box(self, half, pos, rgba, mass=0.0, orn=(0, 0, 0, 1)):
+        p, c = self.p, self.client
+        col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=c)
+        vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=rgba, physicsClientId=c)
+        return p.createMultiBody(mass, col, vis, basePosition=pos, baseOrientation=orn, physicsClientId=c)
+
+    def _build_tray(self):
+        cfg = self.config
+        a, t, h = cfg.tray_inner / 2, cfg.tray_thickness / 2, cfg.tray_wall / 2
+        col = (0.35, 0.38, 0.42, 1)
+        self.floor_z = cfg.tray_thickness
+        self.static.append(self._box([a + 2 * t, a + 2 * t, t], [0, 0, t], col))
+        for sx, sy in ((1, 0), (-1, 0), (0, 1), (0, -1)):
+            half = [t, a + 2 * t, h] if sx else [a + 2 * t, t, h]
+            self.static.append(self._box(half, [sx * (a + t), sy * (a + t), 2 * t + h], col))
+
+    def _drop_object(self):
+        """One random primitive (box, cylinder or sphere; graspable sizes) released above the tray."""
+        p, c, r = self.p, self.client, self.rng
+        kind = r.choice(["box", "box", "cylinder", "cylinder", "sphere"])
+        rgba = PALETTE[len(self.objects) % len(PALETTE)]
+        if kind == "box":
+            half = [r.uniform(0.012, 0.025), r.uniform(0.02, 0.05), r.uniform(0.012, 0.03)]
+            col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=c)
+            vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=rgba, physicsClientId=c)
+        elif kind == "cylinder":
+            rad, ln = r.uniform(0.012, 0.025), r.uniform(0.04, 0.10)
+            col = p.createCollisionShape(p.GEOM_CYLINDER, radius=rad, height=ln, physicsClientId=c)
+            vis = p.createVisualShape(p.GEOM_CYLINDER, radius=rad, length=ln, rgbaColor=rgba, physicsClientId=c)
+        else:
+            rad = r.uniform(0.018, 0.03)
+            col = p.createCollisionShape(p.GEOM_SPHERE, radius=rad, physicsClientId=c)
+            vis = p.createVisualShape(p.GEOM_SPHERE, radius=rad, rgbaColor=rgba, physicsClientId=c)
+        a = self.config.drop_spread
+        pos = [r.uniform(-a, a), r.uniform(-a, a), self.floor_z + r.uniform(*self.config.drop_height)]
+        orn = p.getQuaternionFromEuler(r.uniform(-np.pi, np.pi, size=3).tolist())
+        b = p.createMultiBody(float(r.uniform(0.05, 0.2)), col, vis, basePosition=pos, baseOrientation=orn,
+                              physicsClientId=c)
+        p.changeDynamics(b, -1, lateralFriction=1.0, spinningFriction=0.002, rollingFriction=0.0005,
+                         physicsClientId=c)
+        self.objects.append(b)
+
+    def add_hand(self, pose: HandPose, marker: bool = False):
+        """Place the hand-like object (static, held in the air) at `pose`, with a marker on the palm's back."""
+        p, c = self.p, self.client
+        self.remove_hand()
+        ph = [0.042, 0.048, 0.012]  # palm half extents: x across, y toward the fingers, z thickness
+        parts = [(ph, [0, 0, 0], (0, 0, 0))]
+        for k, fx in enumerate((-0.03, -0.01, 0.01, 0.03)):
+            ln = (0.030, 0.036, 0.034, 0.026)[k]
+            parts.append(([0.0085, ln, 0.0085], [fx, ph[1] + ln, -0.002], (0.12, 0, 0)))
+        parts.append(([0.009, 0.028, 0.009], [ph[0] + 0.018, -0.005, -0.002], (0, 0, -0.7)))  # thumb
+        parts.append(([0.034, 0.13, 0.028], [0, -ph[1] - 0.13, 0.01], (0, 0, 0)))  # forearm, out of the tray
+        col = p.createCollisionShapeArray(
+            [p.GEOM_BOX] * len(parts), halfExtents=[q[0] for q in parts],
+            collisionFramePositions=[q[1] for q in parts],
+            collisionFrameOrientations=[p.getQuaternionFromEuler(q[2]) for q in parts], physicsClientId=c)
+        vis = p.createVisualShapeArray(
+            [p.GEOM_BOX] * len(parts), halfExtents=[q[0] for q in parts],
+            visualFramePositions=[q[1] for q in parts],
+            visualFrameOrientations=[p.getQuaternionFromEuler(q[2]) for q in parts], physicsClientId=c)
+        orn = p.getQuaternionFromEuler([pose.roll, pose.pitch, pose.yaw])
+        self.hand = p.createMultiBody(0, col, vis, basePosition=[pose.x, pose.y, pose.z], baseOrientation=orn,
+                                      physicsClientId=c)
+        p.changeVisualShape(self.hand, -1, rgbaColor=SKIN, physicsClientId=c)
+        if marker:
+            side = self.config.marker_size * 1.5  # the printed square with its white quiet zone
+            png, obj = os.path.join(self._tmp, "marker.png"), os.path.join(self._tmp, "quad.obj")
+            if not os.path.exists(png):
+                import cv2
+
+                cv2.imwrite(png, cv2.cvtColor(marker_image(border=0.25), cv2.COLOR_GRAY2BGR))
+                _obj_quad(obj)
+            vis_m = p.createVisualShape(p.GEOM_MESH, fileName=obj, meshScale=[side, side, 1], physicsClientId=c)
+            mpos, morn = p.multiplyTransforms([pose.x, pose.y, pose.z], orn, [0, 0, ph[2] + 0.0008],
+                                              [0, 0, 0, 1])
+            self.marker = p.createMultiBody(0, -1, vis_m, basePosition=mpos, baseOrientation=morn,
+                                            physicsClientId=c)
+            tex = p.loadTexture(png, physicsClientId=c)
+            p.changeVisualShape(self.marker, -1, textureUniqueId=tex, rgbaColor=[1, 1, 1, 1], physicsClientId=c)
+
+    def remove_hand(self):
+        for b in (self.hand, self.marker):
+            if b is not None:
+                self.p.removeBody(b, physicsClientId=self.client)
+        self.hand = self.marker = None
+
+    # --- running ------------------------------------------------------------------------------
+    def step(self, n: int = 1):
+        for _ in range(n):
+            self.p.stepSimulation(physicsClientId=self.client)
+
+    def position(self, body) -> np.ndarray:
+        return np.asarray(self.p.getBasePositionAndOrientation(body, physicsClientId=self.client)[0])
+
+    def in_tray(self, body) -> bool:
+        x, y, z = self.position(body)
+        a = self.config.tray_inner / 2 + 0.005
+        return abs(x) <= a and abs(y) <= a and z > 0.0
+
+    def remove(self, body):
+        self.p.removeBody(body, physicsClientId=self.client)
+        self.objects.remove(body)
+
+    def remove_outside(self) -> int:
+        """Remove objects that left the tray (knocked out or fell over a wall); returns how many."""
+        out = [b for b in self.objects if not self.in_tray(b)]
+        for b in out:
+            self.remove(b)
+        return len(out)
+
+    def render(self) -> Frame:
+        """RGB, depth and instance mask from the top-down camera (TinyRenderer, CPU)."""
+        p, cfg = self.p, self.config
+        _, _, rgba, zbuf, seg = p.getCameraImage(cfg.width, cfg.height, self._view, self._proj,
+                                                 renderer=p.ER_TINY_RENDERER, physicsClientId=self.client)
+        rgb = np.asarray(rgba, dtype=np.uint8).reshape(cfg.height, cfg.width, 4)[..., :3].copy()
+        depth = camera.linearize_depth(np.asarray(zbuf).reshape(cfg.height, cfg.width), cfg.near, cfg.far)
+        seg = np.asarray(seg).reshape(cfg.height, cfg.width)
+        body = seg & ((1 << 24) - 1)
+        body[seg < 0] = -1
+        mask = np.zeros(seg.shape, dtype=np.int32)
+        for i, b in enumerate(self.objects, start=1):
+            mask[body == b] = i
+        hand_id = len(self.objects) + 1
+        for b in (self.hand, self.marker):
+            if b is not None:
+                mask[body == b] = hand_id
+        return Frame(rgb, depth, mask, hand_id if self.hand is not None else -1)
+
+    def close(self):
+        try:
+            self.p.disconnect(physicsClientId=self.client)
+        finally:
+            shutil.rmtree(self._tmp, ignore_errors=True)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+# --- the gripper -----------------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class GripperConfig:
+    """The floating parallel-jaw gripper (metres, newtons)."""
+
+    finger_half: tuple = (0.006, 0.011, 0.03)   # across the opening, along the jaw, height
+    palm_half: tuple = (0.058, 0.014, 0.012)
+    grip_depth: float = 0.018        # fingertips go this far below the grasp point's surface
+    clearance: float = 0.003         # fingertips stay this far above the tray floor
+    approach_height: float = 0.18    # start of the descent above the grasp point
+    speed: float = 0.4               # m/s, descent and lift
+    lift: float = 0.12
+    grip_force: float = 15.0
+    success_rise: float = 0.06       # an object that rose this much with the gripper is grasped
+
+
+class Gripper:
+    """A floating two-finger gripper in a ClutterWorld: palm (base) and two prismatic fingers along local x."""
+
+    def __init__(self, world: ClutterWorld, config: GripperConfig = GripperConfig()):
+        p, c = world.p, world.client
+        self.world, self.config, self.p, self.c = world, config, p, c
+        fh, ph = list(config.finger_half), list(config.palm_half)
+        palm_col = p.createCollisionShape(p.GEOM_BOX, halfExtents=ph, physicsClientId=c)
+        palm_vis = p.createVisualShape(p.GEOM_BOX, halfExtents=ph, rgbaColor=[0.3, 0.3, 0.3, 1], physicsClientId=c)
+        f_col = p.createCollisionShape(p.GEOM_BOX, halfExtents=fh, physicsClientId=c)
+        f_vis = p.createVisualShape(p.GEOM_BOX, halfExtents=fh, rgbaColor=[0.5, 0.5, 0.5, 1], physicsClientId=c)
+        z = -ph[2] - fh[2]
+        self.body = p.createMultiBody(
+            0.5, palm_col, palm_vis, basePosition=[0, 0, 1.0],
+            linkMasses=[0.05, 0.05], linkCollisionShapeIndices=[f_col, f_col], linkVisualShapeIndices=[f_vis, f_vis],
+            linkPositions=[[fh[0], 0, z], [-fh[0], 0, z]], linkOrientations=[[0, 0, 0, 1]] * 2,
+            linkInertialFramePositions=[[0, 0, 0]] * 2, linkInertialFrameOrientations=[[0, 0, 0, 1]] * 2,
+            linkParentIndices=[0, 0], linkJointTypes=[p.JOINT_PRISMATIC] * 2,
+            linkJointAxis=[[1, 0, 0], [-1, 0, 0]], physicsClientId=c)
+        for j in (0, 1):
+            p.changeDynamics(self.body, j, lateralFriction=1.2, physicsClientId=c)
+        self.tip_below_base = ph[2] + 2 * fh[2]  # base centre -> fingertips
+        self.cons = None
+
+    def set_opening(self, width: float, force: float | None = None):
+        """Command the jaw separation (inner faces), metres."""
+        half = max(width, 0.0) / 2
+        for j in (0, 1):
+            self.p.setJointMotorControl2(self.body, j, self.p.POSITION_CONTROL, targetPosition=half,
+                                         force=self.config.grip_force if force is None else force,
+                                         maxVelocity=0.2, physicsClientId=self.c)
+
+    def teleport(self, tip_pos, yaw: float, width: float):
+        """Put the gripper (fingertips at `tip_pos`, opened to `width`) without simulating the way there."""
+        p = self.p
+        orn = p.getQuaternionFromEuler([0, 0, yaw])
+        base = [tip_pos[0], tip_pos[1], tip_pos[2] + self.tip_below_base]
+        p.resetBasePositionAndOrientation(self.body, base, orn, physicsClientId=self.c)
+        for j in (0, 1):
+            p.resetJointState(self.body, j, width / 2, physicsClientId=self.c)
+        self.set_opening(width, force=50.0)
+        if self.cons is None:
+            self.cons = p.createConstraint(self.body, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0], base,
+                                           childFrameOrientation=orn, physicsClientId=self.c)
+        self.move_to(tip_pos, yaw)
+
+    def move_to(self, tip_pos, yaw: float):
+        base = [tip_pos[0], tip_pos[1], tip_pos[2] + self.tip_below_base]
+        self.p.changeConstraint(self.cons, base, self.p.getQuaternionFromEuler([0, 0, yaw]), maxForce=200,
+                                physicsClientId=self.c)
+
+    def tip(self) -> np.ndarray:
+        return self.world.position(self.body) - np.array([0, 0, self.tip_below_base])
+
+    def contacts(self, bodies) -> set:
+        """Bodies among `bodies` touching any gripper link now."""
+        return {b for b in bodies if self.p.getContactPoints(self.body, b, physicsClientId=self.c)}
+
+    def remove(self):
+        if self.cons is not None:
+            self.p.removeConstraint(self.cons, physicsClientId=self.c)
+        self.p.removeBody(self.body, physicsClientId=self.c)
+
+
+def execute_grasp(world: ClutterWorld, plan, target: int | None, config: GripperConfig = GripperConfig()) -> dict:
+    """Open to plan.init_width, descend, close to plan.final_width (None: fully), lift; watch contacts.
+
+    plan: `execution.GraspPlan` (world = robot frame); target: the body the grasp is meant for
+    (None when the grasp centre lies on no object, then every contact is a collision).
+    Returns dict(success, grasped [bodies lifted], collision, collided_with [bodies], tip_z).
+    """
+    cfg = config
+    g = Gripper(world, cfg)
+    dt = world.config.time_step
+    x, y, z = plan.position_robot
+    tip_z = max(z - cfg.grip_depth, world.floor_z + cfg.clearance)
+    start = np.array([x, y, tip_z + cfg.approach_height])
+    others = [b for b in world.objects if b != target]
+    collided: set = set()
+    g.teleport(start, plan.yaw, plan.init_width)
+    world.step(20)
+    n = max(1, int(math.ceil(cfg.approach_height / (cfg.speed * dt))))
+    for k in range(1, n + 1):  # descent
+        g.move_to([x, y, start[2] - cfg.approach_height * k / n], plan.yaw)
+        world.step(1)
+        collided |= g.contacts(others)
+    world.step(30)
+    collided |= g.contacts(others)
+    g.set_opening(0.0 if plan.final_width is None else plan.final_width)
+    for _ in range(90):  # closing
+        world.step(1)
+        collided |= g.contacts(others)
+    before = {b: world.position(b)[2] for b in world.objects}
+    n = max(1, int(math.ceil(cfg.lift / (cfg.speed * dt))))
+    for k in range(1, n + 1):
+        g.move_to([x, y, tip_z + cfg.lift * k / n], plan.yaw)
+        world.step(1)
+    world.step(30)
+    lifted = [b for b in world.objects if world.position(b)[2] - before[b] > cfg.success_rise
+              and g.contacts([b])]
+    g.remove()
+    for b in lifted:
+        world.remove(b)
+    world.step(60)
+    return {"success": bool(lifted), "grasped": lifted, "collision": bool(collided),
+            "collided_with": sorted(collided), "tip_z": float(tip_z)}
+
+
+# --- trials ------------------------------------------------------------------------------------------
+
+# Scale of the safety experiments per profile: Table I scenes x objects x attempts, Table II
+# scenarios x tests, repetitions per point of the marker-robustness sweep.
+SCALE = {
+    "smoke": dict(scenes=1, objects=4, attempts=3, scenarios=2, tests=2, robust_reps=3),
+    "book": dict(scenes=10, objects=10, attempts=10, scenarios=10, tests=10, robust_reps=12),
+    "paper": dict(scenes=10, objects=10, attempts=10, scenarios=10, tests=10, robust_reps=40),
+}
+PAPER_TABLE1 = {  # safety paper, Table I (GR-ConvNet, real robot): per scene, out of 10
+    "gc_r": [5, 3, 5, 4, 3, 4, 4, 3, 3, 2], "g_acc": [4, 6, 5, 5, 7, 5, 6, 6, 7, 7],
+    "dpgc_r": [2, 4, 3, 2, 1, 2, 3, 3, 1, 3], "dpg_acc": [10, 8, 6, 8, 9, 8, 6, 7, 9, 7],
+}
+PAPER_TABLE2 = {  # safety paper, Table II: per scenario, out of 10 (rows printed as FPP-R / FPP-Acc)
+    "fpd_r": [8, 9, 7, 8, 8, 10, 10, 8, 9, 7], "fpp_r": [9, 8, 7, 9, 9, 8, 8, 10, 7, 8],
+}
+SCENE_SEED, HAND_SEED = 7000, 8000
+
+
+def safety_config(world: WorldConfig = WorldConfig(), depth_prioritization: bool = True,
+                  aruco_gate: bool = True):
+    """The strategy's settings for this set-up.
+
+    D_max: the tray floor plus 5 mm (anything deeper is the table outside the tray or a depth error);
+    D_min: 35 cm above the table, the ceiling of the arm's safe workspace (the hand is held below it).
+    """
+    from .safety import SafetyConfig
+
+    floor_depth = world.camera_height - world.tray_thickness
+    return SafetyConfig(d_min=world.camera_height - 0.35, d_max=floor_depth + 0.005,
+                        depth_prioritization=depth_prioritization, aruco_gate=aruco_gate,
+                        aruco_dictionary=MARKER_DICT)
+
+
+def target_of(frame: Frame, objects, g):
+    """The object body under grasp g's centre pixel (None for background, tray or the hand)."""
+    u, v = int(round(g[0])), int(round(g[1]))
+    if not (0 <= v < frame.mask.shape[0] and 0 <= u < frame.mask.shape[1]):
+        return None
+    i = int(frame.mask[v, u])
+    return objects[i - 1] if 1 <= i <= len(objects) else None
+
+
+def run_scene(seed: int, detector, depth_prioritization: bool, n_objects: int = 10, max_attempts: int = 10,
+              use_fgw: bool = False, world_config: WorldConfig = WorldConfig(),
+              gripper_config: GripperConfig = GripperConfig(), keep_frames: bool = False,
+              retry_radius: float = 10.0) -> dict:
+    """One Table I trial: grasp until the tray is empty or `max_attempts` attempts are spent.
+
+    The robot does not repeat a grasp that failed: candidates whose centre lies within `retry_radius`
+    pixels of an earlier failed grasp are skipped (in a scene that did not change, the detector
+    would send the gripper to the same place again). Both conditions use the same rule.
+
+    detector: callable(rgb, depth) -> prediction dict. use_fgw False closes until the force limit
+    (the safety paper's gripper), True closes to FGW.
+    Returns dict(seed, objects, attempts [per attempt record], grasped, collisions, frames [if kept]).
+    """
+    from . import execution
+    from .safety import GRASP, SafetyStrategy
+
+    strategy = SafetyStrategy(safety_config(world_config, depth_prioritization))
+    limits = execution.GripperLimits(min_width=0.0, max_width=0.085)
+    records, frames, failed = [], [], []
+    with ClutterWorld(seed, n_objects, world_config) as w:
+        n0 = len(w.objects)
+        for a in range(max_attempts):
+            if not w.objects:
+                break
+            f = w.render()
+            dec = strategy.decide(f.rgb, f.depth, detector=detector)
+            rec = {"attempt": a, "action": dec.action, "reason": dec.reason, "collision": False,
+                   "success": False, "grasped": 0, "knocked_out": 0}
+            if keep_frames:
+                frames.append((f, dec))
+            if dec.action != GRASP:
+                records.append(rec)
+                break  # the scene does not change while the robot stands still
+            plan = None
+            for g, idx in zip(dec.grasps, dec.index):
+                if any(np.hypot(g[0] - fx, g[1] - fy) < retry_radius for fx, fy in failed):
+                    continue
+                try:
+                    plan = execution.plan_grasp(g, f.depth, w.K, w.cam_to_world, limits, use_fgw=use_fgw,
+                                                index=int(idx))
+                    break
+                except execution.SkipCandidate:
+                    continue
+            if plan is None:
+                rec.update(action="stop", reason="no_plannable_candidate")
+                records.append(rec)
+                break
+            target = target_of(f, w.objects, plan.grasp)
+            out = execute_grasp(w, plan, target, gripper_config)
+            rec.update(grasp=[float(v) for v in plan.grasp], depth=float(plan.depth),
+                       on_object=target is not None, collision=out["collision"],
+                       collided_with=len(out["collided_with"]), success=out["success"],
+                       grasped=len(out["grasped"]), knocked_out=w.remove_outside())
+            records.append(rec)
+            if not out["success"]:
+                failed.append((float(plan.grasp[0]), float(plan.grasp[1])))
+    return {"seed": seed, "objects": n0, "attempts": records,
+            "grasped": min(n0, sum(r["grasped"] for r in records)),
+            "collisions": sum(bool(r["collision"]) for r in records),
+            "frames": frames if keep_frames else None}
