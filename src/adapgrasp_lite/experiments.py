@@ -1,0 +1,596 @@
+"""The simulated robot experiments: AdapGrasp Tables IV and V, Figs. 5 and 6 (and the safety tables' entry).
+
+`adapgrasp sim table4|table5|fig5|fig6|safety-table1|safety-table2 --model CKPT --profile P
+[--trials N] [--workers W]` dispatches through `EXPERIMENTS`. Each AdapGrasp experiment is a
+list of `TrialSpec`s run by `run_trials` in parallel worker processes (one detector per worker);
+a trial is one fresh scene: render, detect, Algorithm 1 (`execution.adapgrasp_execution`),
+execute with the simulated gripper, and the outcome the dynamics gave (`trials.run_trial`).
+Results go to `results/<profile>/<name>.json` (with `artifacts.provenance`) and a Markdown
+table beside it.
+
+Seeds: trial i of cell c uses seed `base_seed + 1000 * c + i`; the with/without variants of
+an experiment see the same scenes.
+"""
+from __future__ import annotations
+
+import importlib
+import json
+import multiprocessing as mp
+import os
+import sys
+import time
+from dataclasses import asdict
+from pathlib import Path
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import artifacts, camera, fileio, profiles
+
+# name -> "module:function(args) -> int"
+EXPERIMENTS = {
+    "table4": "experiments:table4_main",
+    "table5": "experiments:table5_main",
+    "fig5": "experiments:fig5_main",
+    "fig6": "experiments:fig6_main",
+    "safety-table1": "clutter:table1_main",
+    "safety-table2": "clutter:table2_main",
+}
+
+PAPER = {
+    "table5": {"without": {"unstable": 30, "damaged": 24, "success": 166, "trials": 220},
+               "with": {"unstable": 9, "damaged": 2, "success": 209, "trials": 220}},
+    "table4": {"single": {"success": 92, "trials": 100}, "multi": {"success": 88, "trials": 100}},
+}
+FIG5_OBJECTS = ("apple", "plastic_cup", "toothpaste")
+FIG6_OBJECTS = ("eggplant", "banana", "screwdriver", "spoon")
+
+
+DEFAULT_THRESHOLD = 0.3      # detector score that makes a prediction a candidate (see `trial_prediction`)
+MAX_GRIP_DEPTH = 0.03        # m, pads at most this far below the seen top surface (see `grasp_height`)
+PAD_CLEARANCE = 0.002        # m, pad bottoms stay this far above the table
+EXECUTION_NOISE = 0.002      # m, std of the executed position's x, y error (hand-eye calibration)
+
+
+# --------------------------------------------------------------------------------------------
+# One trial
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class TrialSpec:
+    """One simulated trial: a fresh scene, one detection, Algorithm 1, the gripper's outcome.
+
+    model        checkpoint path of the detector
+    categories   category of the object of a single-object scene (ignored for multi-object scenes)
+    seed         scene seed (pose, instance size and colour, camera height)
+    gripper      "compliant" (fin-ray-like) or "rigid"
+    use_fgw      close to the predicted FGW; False: close until the gripper's force threshold
+    order        "gaw" (Algorithm 1) or "score" (GAW-blind ablation)
+    threshold    detector score for a prediction to be a candidate
+    keep_frames  also return the rendered RGB and the detection (for figures)
+    label        free text, carried into the result (the experiment's cell)
+    scene        "single" | "multi" (seen categories) | "multi-unseen" (the unseen split's categories)
+    """
+
+    model: str
+    categories: tuple
+    seed: int
+    gripper: str = "compliant"
+    use_fgw: bool = True
+    order: str = "gaw"
+    threshold: float = DEFAULT_THRESHOLD
+    keep_frames: bool = False
+    label: str = ""
+    scene: str = "single"
+
+
+_DETECTORS: dict = {}
+
+
+def _detector(path: str):
+    """One detector per process and checkpoint (workers load theirs once)."""
+    from . import evaluate
+
+    if path not in _DETECTORS:
+        _DETECTORS[path] = evaluate.load_detector(path)
+    return _DETECTORS[path]
+
+
+ORACLE = "oracle"             # TrialSpec.model: the scene's own annotation as the "detector" (a control)
+
+
+def oracle_prediction(scene: dict, seed: int) -> dict:
+    """The annotated grasps of every object in `scene` as a prediction dict (scores 1).
+
+    A control, not a detector: it separates the physics and the annotation from the model.
+    """
+    from . import grasp as G
+    from .synth import scene as S
+
+    sc = json.loads(json.dumps(scene))
+    S.annotate_scene(sc, np.random.default_rng(seed))
+    rows = [g for o in sc["objects"] for g in o["grasps_px"]]
+    g = np.asarray(rows, dtype=np.float64).reshape(-1, 7) if rows else G.empty()
+    labels = [o["category"] for o in sc["objects"] for _ in o["grasps_px"]]
+    return {"grasps": g, "scores": np.ones(len(g)), "labels": np.asarray(labels, dtype=np.int64)}
+
+
+def trial_prediction(detector, rgb) -> dict:
+    """The detector's predictions on one frame with every query kept (thresholding is Algorithm 1's)."""
+    from . import evaluate
+
+    return evaluate.predict_image(detector, rgb, threshold=0.0)
+
+
+def gripper_limits(gripper="compliant"):
+    """`execution.GripperLimits` of a simulated gripper: [0, its max opening]."""
+    from . import execution, sim
+
+    return execution.GripperLimits(0.0, sim.gripper_spec(gripper).max_width)
+
+
+def force_threshold(gripper="compliant") -> float:
+    """The fixed closing force (N) of the strategy without FGW.
+
+    Chosen as a practitioner would without stiffness knowledge: enough to hold the heaviest,
+    most slippery catalogue object with the margin the annotation uses,
+    max over categories of HOLD_MARGIN m_max g / (2 mu).
+    """
+    from . import sim
+    from .synth import catalogue as synth
+
+    spec = sim.gripper_spec(gripper)
+    return float(max(sim.HOLD_MARGIN * c["mass"][1] * sim.GRAVITY / (2.0 * c["friction"] * spec.pad_friction)
+                     for c in synth.CATALOGUE))
+
+
+def grasp_height(top_z: float, gripper="compliant") -> float:
+    """Height (m) of the gripper frame (pad centres) for a grasp whose surface point is at `top_z`.
+
+    The depth camera sees the object's top; the table plane (z = 0 in the robot frame) is known.
+    The pads go down to the middle of the object's height, at most MAX_GRIP_DEPTH below its top,
+    and never below PAD_CLEARANCE above the table.
+    """
+    from . import sim
+
+    spec = sim.gripper_spec(gripper)
+    z = top_z - min(top_z / 2.0, MAX_GRIP_DEPTH)
+    return float(max(z, spec.pad_height / 2.0 + PAD_CLEARANCE))
+
+
+def grasp_point(plan, cam_to_world, gripper="compliant"):
+    """Where the gripper frame goes for a plan, and the factor its widths scale by.
+
+    Algorithm 1 back-projects the grasp pixel at the depth of the surface the camera sees (the
+    object's top). The pads close lower, at `grasp_height`; the point there is the one on the same
+    camera ray (the pixel is the projection of the grasp centre, not of the top above it), and a
+    width seen at the surface depth spans (depth there / surface depth) as much at that height.
+    Returns (position (3,) m, scale).
+    """
+    T = np.asarray(cam_to_world, dtype=np.float64)
+    origin, p_top = T[:3, 3], np.asarray(plan.position_robot, dtype=np.float64)
+    z = grasp_height(p_top[2], gripper)
+    ray = p_top - origin
+    if abs(ray[2]) < 1e-9:
+        return np.array([p_top[0], p_top[1], z]), 1.0
+    t = (z - origin[2]) / ray[2]          # p_top is t = 1; depth (camera z) scales with t
+    return origin + t * ray, float(t)
+
+
+def target_under(plan, instances, world_bodies) -> int:
+    """Index (0-based, scene order) of the object a plan grasps: the instance under the grasp centre,
+    else the object whose pixels lie nearest to it; -1 when the frame shows no object."""
+    h, w = instances.shape
+    x, y = plan.grasp[0], plan.grasp[1]
+    u, v = int(np.clip(round(x), 0, w - 1)), int(np.clip(round(y), 0, h - 1))
+    i = int(instances[v, u])
+    if i > 0:
+        return i - 1
+    vv, uu = np.nonzero(instances)
+    if len(vv) == 0:
+        return -1
+    k = int(np.argmin((uu - x) ** 2 + (vv - y) ** 2))
+    return int(instances[vv[k], uu[k]]) - 1
+
+
+def single_object_scene(category: int, seed: int) -> dict:
+    """A scene of one instance of `category`: camera as the dataset's (`synth.scene.sample_camera`),
+    the object at a random pose fully inside the image (seeded)."""
+    from .synth import scene as S
+
+    rng = np.random.default_rng(seed)
+    K, T = S.sample_camera(rng)
+    margin = 4 * S.MARGIN_PX  # keep the whole grasp rectangle (w > the object) in view
+    for _ in range(200):
+        yaw = float(rng.uniform(-np.pi, np.pi))
+        uv = rng.uniform([margin, margin], [S.WIDTH - margin, S.HEIGHT - margin])
+        pos = camera.camera_to_world(camera.pixel_to_camera(uv[0], uv[1], T[2, 3], K), T)
+        obj = S.instantiate(int(category), rng, (pos[0], pos[1]), yaw, str(int(category)), 1)
+        pix = camera.world_to_pixel(np.c_[(f := S.world_footprint(obj)), np.zeros(len(f))], K, T)
+        if (pix[:, 0].min() >= margin and pix[:, 0].max() <= S.WIDTH - 1 - margin
+                and pix[:, 1].min() >= margin and pix[:, 1].max() <= S.HEIGHT - 1 - margin):
+            break
+    else:
+        raise RuntimeError(f"could not place category {category} inside the image (seed {seed})")
+    return {"image_size": [S.WIDTH, S.HEIGHT], "K": K.tolist(), "cam_to_world": T.tolist(),
+            "objects": [obj]}
+
+
+def multi_object_scene(seed: int, unseen: bool = False, min_objects: int = 2) -> dict:
+    """A dataset-like scene (`synth.scene.sample_scene`) with at least `min_objects` objects: the
+    first seed in seed, seed + 1, ... whose draw has that many."""
+    from .synth import scene as S
+
+    for k in range(1000):
+        sc = S.sample_scene(np.random.default_rng(int(seed) + 7919 * k), unseen=unseen)
+        if len(sc["objects"]) >= min_objects:
+            return sc
+    raise RuntimeError(f"no scene with {min_objects} objects from seed {seed}")
+
+
+def make_scene(spec: TrialSpec) -> dict:
+    """The scene of a trial: one object of `spec.categories[0]`, or a multi-object scene."""
+    if spec.scene == "single":
+        return single_object_scene(spec.categories[0], spec.seed)
+    return multi_object_scene(spec.seed, unseen=(spec.scene == "multi-unseen"))
+
+
+def run_trial(spec: TrialSpec) -> dict:
+    """One trial: scene, render, detect, Algorithm 1 (one executed grasp), the simulated outcome.
+
+    Returns a plain dict: outcome ("success" | "damaged" | "unstable" | "no_grasp"), the category
+    of the grasped object, the sim's measurements (peak force, slip, rotation, ...), the plan and
+    the Algorithm 1 log (skipped candidates, clipped widths). `keep_frames` adds rgb and prediction.
+    """
+    from . import execution, sim
+
+    t0 = time.perf_counter()
+    scene = make_scene(spec)
+    K, cam_to_world = np.asarray(scene["K"]), np.asarray(scene["cam_to_world"])
+    cid = sim.connect()
+    try:
+        world = sim.build_scene(cid, scene)
+        rgb, depth, inst = sim.render(world, K, cam_to_world)
+        pred = (oracle_prediction(scene, spec.seed) if spec.model == ORACLE
+                else trial_prediction(_detector(spec.model), rgb))
+        log: dict = {}
+
+        def execute(plan):
+            target = target_under(plan, inst, world.bodies)
+            if target < 0:
+                return {"success": False, "outcome": "no_grasp", "reason": "no object in the frame"}
+            pos, scale = grasp_point(plan, cam_to_world, spec.gripper)
+            lim = gripper_limits(spec.gripper)
+            open_w = min(plan.init_width * scale, lim.max_width)
+            kw = ({"final_width": min(plan.final_width * scale, open_w)} if plan.final_width is not None
+                  else {"force_threshold": force_threshold()})
+            r = sim.run_grasp_trial(scene, target, pos, plan.yaw, open_w, gripper=spec.gripper,
+                                    seed=spec.seed, position_noise=EXECUTION_NOISE, cid=cid, **kw).to_dict()
+            log["target"] = target
+            return {"success": r["outcome"] == "success", **r}
+
+        # robot frame = world frame (the floating gripper's base), so T_c^r = cam_to_world
+        res = execution.adapgrasp_execution(pred, depth, K, cam_to_world, execute, limits=gripper_limits(spec.gripper),
+                                            use_fgw=spec.use_fgw, threshold=spec.threshold,
+                                            max_executions=1, order=spec.order)
+    finally:
+        sim.disconnect(cid)
+    out = {"label": spec.label, "seed": spec.seed, "categories": [int(o["category"]) for o in scene["objects"]],
+           "gripper": spec.gripper,
+           "use_fgw": spec.use_fgw, "order": spec.order, "candidates": int(np.sum(pred["scores"] >= spec.threshold)),
+           "skipped": [a.skipped for a in res.skipped]}
+    last = res.last
+    if last is None:
+        out.update(outcome="no_grasp", reason="no candidate with valid depth" if res.attempts else "no candidate")
+    else:
+        oc = dict(last.outcome)
+        out.update(outcome=oc.pop("outcome"), plan=last.plan.as_dict(), sim=oc)
+        t = log.get("target", -1)
+        out["target_category"] = int(scene["objects"][t]["category"]) if t >= 0 else -1
+    if spec.keep_frames:
+        out["rgb"] = rgb
+        out["prediction"] = {k: np.asarray(v) for k, v in pred.items()}
+    out["wall_s"] = time.perf_counter() - t0
+    return out
+def _init_worker():
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def run_trials(specs, workers: int = 2, progress: bool = True, desc: str = "trials") -> list[dict]:
+    """Run `TrialSpec`s, in `workers` processes when > 1; returns their result dicts in input order."""
+    from tqdm import tqdm
+
+    specs = list(specs)
+    if workers is None or workers < 1:
+        raise ValueError(f"workers must be >= 1, got {workers}")
+    if workers == 1 or len(specs) <= 1:
+        return [run_trial(s) for s in tqdm(specs, desc=desc, disable=not progress)]
+    # spawn: a forked child of a process that already ran torch can deadlock in its thread pool.
+    ctx = mp.get_context("spawn")
+    with ctx.Pool(min(workers, len(specs)), initializer=_init_worker) as pool:
+        it = pool.imap(run_trial, specs, chunksize=1)
+        return list(tqdm(it, total=len(specs), desc=desc, disable=not progress))
+
+
+def count_outcomes(results) -> dict:
+    """{'unstable', 'damaged', 'success', 'no_grasp', 'trials', 'accuracy'} over trial results."""
+    c = {"unstable": 0, "damaged": 0, "success": 0, "no_grasp": 0}
+    for r in results:
+        c[r["outcome"]] += 1
+    n = len(results)
+    c["trials"] = n
+    c["accuracy"] = 100.0 * c["success"] / n if n else float("nan")
+    return c
+
+
+# --------------------------------------------------------------------------------------------
+# Results
+# --------------------------------------------------------------------------------------------
+def results_dir(profile: str) -> Path:
+    profiles.get(profile)
+    return artifacts.home() / "results" / profile
+
+
+def write_results(name: str, profile: str, payload: dict, markdown: str) -> Path:
+    """Write results/<profile>/<name>.json and .md atomically; returns the JSON path."""
+    out = results_dir(profile) / f"{name}.json"
+    fileio.write_json(out, payload)
+    fileio.write_text(out.with_suffix(".md"), markdown)
+    return out
+
+
+def load_results(name: str, profile: str) -> dict:
+    """The JSON a previous `adapgrasp sim <name>` wrote for `profile`."""
+    f = results_dir(profile) / f"{name}.json"
+    if not f.exists():
+        raise FileNotFoundError(f"{f} does not exist: run `adapgrasp sim {name} --profile {profile}`")
+    return json.loads(f.read_text())
+
+
+def markdown_table(header, rows) -> str:
+    """A GitHub-style Markdown table from a header list and row lists."""
+    fmt = lambda v: f"{v:.1f}" if isinstance(v, float) else str(v)
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(fmt(v) for v in r) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+# --------------------------------------------------------------------------------------------
+# CLI
+# --------------------------------------------------------------------------------------------
+def _fail(msg: str, rc: int = 2) -> int:
+    print(f"adapgrasp sim: {msg}", file=sys.stderr)
+    return rc
+
+
+def main(args) -> int:
+    """`adapgrasp sim NAME ...`: look NAME up in EXPERIMENTS and call its `module:function(args)`."""
+    name = args.experiment
+    if name not in EXPERIMENTS:
+        return _fail(f"unknown experiment {name!r}; choose one of {', '.join(EXPERIMENTS)}")
+    try:
+        profiles.get(args.profile)
+    except ValueError as e:
+        return _fail(str(e))
+    if getattr(args, "trials", None) is not None and args.trials < 1:
+        return _fail(f"--trials must be >= 1, got {args.trials}")
+    if getattr(args, "workers", 2) is not None and args.workers < 1:
+        return _fail(f"--workers must be >= 1, got {args.workers}")
+    if getattr(args, "model", None) is not None and not Path(args.model).is_file():
+        return _fail(f"--model {args.model}: no such checkpoint file")
+    mod, fn = EXPERIMENTS[name].split(":")
+    try:
+        func = getattr(importlib.import_module(f"adapgrasp_lite.{mod}"), fn)
+    except (ImportError, AttributeError) as e:
+        return _fail(f"experiment {name!r} is not available ({mod}:{fn}: {e})", 1)
+    try:
+        return int(func(args) or 0)
+    except (FileNotFoundError, ValueError) as e:
+        return _fail(str(e), 1)
+
+
+# --------------------------------------------------------------------------------------------
+# The experiments
+# --------------------------------------------------------------------------------------------
+def _seed(base: int, cell: int, i: int) -> int:
+    return int(base + 1000 * cell + i)
+
+
+def default_models(profile: str) -> dict:
+    """The profile's two checkpoints (trained if missing): with FGW & GAW and without them."""
+    return {"with": str(artifacts.ensure_checkpoint("adapgrasp", profile)),
+            "without": str(artifacts.ensure_checkpoint("adapgrasp", profile, tag="-nofgwgaw", fgw_gaw=False))}
+
+
+def table5(models: dict, trials: int, workers: int = 2, seed: int = 0, categories=None,
+           progress: bool = True) -> dict:
+    """AdapGrasp Table V: each category x `trials`, the model with FGW & GAW vs the one without.
+
+    models: {"with": ckpt, "without": ckpt}. "without" orders by score (its GAW is uniform) and
+    closes to the force threshold; "with" orders by GAW and closes to FGW. Same scenes for both.
+    Returns {"rows": {variant: counts}, "per_category": {variant: {name: counts}}, "trials": [...]}.
+    """
+    from .synth import catalogue as synth
+
+    cats = list(range(len(synth.CATALOGUE))) if categories is None else list(categories)
+    variants = {"without": dict(use_fgw=False, order="score"), "with": dict(use_fgw=True, order="gaw")}
+    specs = [TrialSpec(model=models[v], categories=(c,), seed=_seed(seed, c, i), label=v, **kw)
+             for v, kw in variants.items() for c in cats for i in range(trials)]
+    res = run_trials(specs, workers, progress, desc="table5")
+    out = {"rows": {}, "per_category": {}, "trials": [_slim(r) for r in res]}
+    for v in variants:
+        rv = [r for r in res if r["label"] == v]
+        out["rows"][v] = count_outcomes(rv)
+        out["per_category"][v] = {synth.CATEGORY_NAMES[c]: count_outcomes([r for r in rv if r["categories"] == [c]])
+                                  for c in cats}
+    return out
+
+
+def table4(model: str, trials: int, workers: int = 2, seed: int = 0, progress: bool = True) -> dict:
+    """AdapGrasp Table IV: unseen categories (`synth.UNSEEN_IDS`), single- and multi-object scenes.
+
+    Single: `trials` scenes of one unseen object (cycling through the unseen categories).
+    Multi: `trials` scenes of the unseen split's kind (`synth.scene.sample_scene(unseen=True)`) with
+    2 or 3 objects; one grasp per scene, on whatever object Algorithm 1 picks.
+    """
+    from .synth import catalogue as synth
+
+    unseen = list(synth.UNSEEN_IDS)
+    single = [TrialSpec(model=model, categories=(unseen[i % len(unseen)],), seed=_seed(seed, 100, i), label="single")
+              for i in range(trials)]
+    multi = [TrialSpec(model=model, categories=(), seed=_seed(seed, 200, i), label="multi", scene="multi-unseen")
+             for i in range(trials)]
+    res = run_trials(single + multi, workers, progress, desc="table4")
+    return {"rows": {k: count_outcomes([r for r in res if r["label"] == k]) for k in ("single", "multi")},
+            "trials": [_slim(r) for r in res]}
+
+
+def fig5(model: str, trials: int = 1, workers: int = 2, seed: int = 0, progress: bool = True) -> dict:
+    """AdapGrasp Fig. 5: rigid without FGW, compliant without FGW, compliant with FGW on three objects.
+
+    The same detection (the FGW model) and grasp position in every column; only the gripper and
+    the closing rule change. Returns per object and column the trials (peak force, damage limit, outcome).
+    """
+    from .synth import catalogue as synth
+
+    cols = {"rigid, no FGW": dict(gripper="rigid", use_fgw=False),
+            "compliant, no FGW": dict(gripper="compliant", use_fgw=False),
+            "compliant, FGW": dict(gripper="compliant", use_fgw=True)}
+    specs = [TrialSpec(model=model, categories=(synth.category(name)["id"],), seed=_seed(seed, 300 + j, i),
+                       label=f"{name}|{col}", keep_frames=(i == 0 and col == "compliant, FGW"), **kw)
+             for j, name in enumerate(FIG5_OBJECTS) for col, kw in cols.items() for i in range(trials)]
+    res = run_trials(specs, workers, progress, desc="fig5")
+    return {"columns": list(cols), "objects": list(FIG5_OBJECTS), "trials": res}
+
+
+def fig6(models: dict, trials: int = 1, workers: int = 2, seed: int = 0, progress: bool = True) -> dict:
+    """AdapGrasp Fig. 6: where the grasp lands with and without GAW, on four elongated objects.
+
+    Columns: "without GAW" (the model trained without FGW & GAW: score order, force closing),
+    "with GAW" (the full model, GAW order, FGW), and "GAW ignored" (the full model in score
+    order with FGW: isolates the ordering). Same scenes in every column.
+    """
+    from .synth import catalogue as synth
+
+    cols = {"without GAW": dict(model=models["without"], use_fgw=False, order="score"),
+            "GAW ignored": dict(model=models["with"], use_fgw=True, order="score"),
+            "with GAW": dict(model=models["with"], use_fgw=True, order="gaw")}
+    specs = [TrialSpec(categories=(synth.category(name)["id"],), seed=_seed(seed, 400 + j, i),
+                       label=f"{name}|{col}", keep_frames=(i == 0), **kw)
+             for j, name in enumerate(FIG6_OBJECTS) for col, kw in cols.items() for i in range(trials)]
+    res = run_trials(specs, workers, progress, desc="fig6")
+    return {"columns": list(cols), "objects": list(FIG6_OBJECTS), "trials": res}
+
+
+def _slim(r: dict) -> dict:
+    """A trial result without its image arrays (for JSON)."""
+    return {k: v for k, v in r.items() if k not in ("rgb", "prediction")}
+
+
+# --------------------------------------------------------------------------------------------
+# Markdown
+# --------------------------------------------------------------------------------------------
+def table5_markdown(t: dict) -> str:
+    rows = []
+    for v, name in (("without", "Without FGW&GAW"), ("with", "With FGW&GAW")):
+        c, pp = t["rows"][v], PAPER["table5"][v]
+        rows.append([name, c["unstable"], c["damaged"], c["success"], c["no_grasp"],
+                     f"{c['accuracy']:.1f} ({c['success']}/{c['trials']})",
+                     f"{100 * pp['success'] / pp['trials']:.1f} ({pp['success']}/{pp['trials']})"])
+    return markdown_table(["Method", "Unstable", "Damaged", "Success", "No grasp", "Accuracy (%)", "Paper (%)"], rows)
+
+
+def table4_markdown(t: dict) -> str:
+    rows = []
+    for k, name in (("single", "Single object"), ("multi", "Multiple objects")):
+        c, pp = t["rows"][k], PAPER["table4"][k]
+        rows.append([name, c["success"], c["trials"] - c["success"], c["damaged"], c["unstable"], c["no_grasp"],
+                     f"{c['accuracy']:.1f} ({c['success']}/{c['trials']})",
+                     f"{100 * pp['success'] / pp['trials']:.0f} ({pp['success']}/{pp['trials']})"])
+    return markdown_table(["Method", "Success", "Failure", "of which damaged", "unstable", "no grasp",
+                           "Accuracy (%)", "Paper (%)"], rows)
+
+
+def figure_summary(f: dict) -> list:
+    """Rows [object, column, outcomes, mean peak force (N), damage limit (N)] for fig5/fig6 results."""
+    rows = []
+    for obj in f["objects"]:
+        for col in f["columns"]:
+            rs = [r for r in f["trials"] if r["label"] == f"{obj}|{col}"]
+            peaks = [r["sim"]["peak_force"] for r in rs if "sim" in r]
+            lim = next((r["sim"]["damage_force"] for r in rs if "sim" in r), float("nan"))
+            oc = ", ".join(r["outcome"] for r in rs)
+            rows.append([obj, col, oc, float(np.mean(peaks)) if peaks else float("nan"), float(lim)])
+    return rows
+
+
+def figure_markdown(f: dict) -> str:
+    return markdown_table(["Object", "Column", "Outcome(s)", "Peak force (N)", "Damage limit (N)"], figure_summary(f))
+
+
+# --------------------------------------------------------------------------------------------
+# CLI entries
+# --------------------------------------------------------------------------------------------
+def _setup(args, need_two: bool):
+    prof = profiles.get(args.profile)
+    trials = args.trials if args.trials is not None else prof.sim_trials
+    if args.model is not None:
+        models = {"with": args.model, "without": getattr(args, "baseline", None)}
+        if need_two and models["without"] is None:
+            models["without"] = default_models(args.profile)["without"]
+    else:
+        models = default_models(args.profile) if need_two else {"with": str(artifacts.ensure_checkpoint(
+            "adapgrasp", args.profile))}
+    return prof, trials, models
+
+
+def _finish(name: str, args, payload: dict, markdown: str, started: float, seeds, models: dict) -> int:
+    data = artifacts.dataset_dir(args.profile)
+    payload = dict(payload)
+    payload["models"] = models
+    payload["provenance"] = artifacts.provenance(
+        f"adapgrasp sim {name} --profile {args.profile} --trials {args.trials_used} --workers {args.workers}",
+        args.profile, seeds, data_dir=data if data.exists() else None, started=started)
+    out = write_results(name, args.profile, payload, markdown)
+    print(markdown)
+    print(f"wrote {out}")
+    return 0
+
+
+def table5_main(args) -> int:
+    t0 = time.time()
+    prof, trials, models = _setup(args, need_two=True)
+    args.trials_used = trials
+    t = table5(models, trials, args.workers, seed=prof.seed)
+    return _finish("table5", args, t, table5_markdown(t), t0, [prof.seed], models)
+
+
+def table4_main(args) -> int:
+    t0 = time.time()
+    prof, trials, models = _setup(args, need_two=False)
+    trials = args.trials if args.trials is not None else 10 * prof.sim_trials
+    args.trials_used = trials
+    t = table4(models["with"], trials, args.workers, seed=prof.seed)
+    return _finish("table4", args, t, table4_markdown(t), t0, [prof.seed], models)
+
+
+def fig5_main(args) -> int:
+    t0 = time.time()
+    prof, trials, models = _setup(args, need_two=False)
+    trials = args.trials if args.trials is not None else max(1, prof.sim_trials // 2)
+    args.trials_used = trials
+    f = fig5(models["with"], trials, args.workers, seed=prof.seed)
+    return _finish("fig5", args, {**f, "trials": [_slim(r) for r in f["trials"]]}, figure_markdown(f), t0,
+                   [prof.seed], models)
+
+
+def fig6_main(args) -> int:
+    t0 = time.time()
+    prof, trials, models = _setup(args, need_two=True)
+    trials = args.trials if args.trials is not None else max(1, prof.sim_trials // 2)
+    args.trials_used = trials
+    f = fig6(models, trials, args.workers, seed=prof.seed)
+    return _finish("fig6", args, {**f, "trials": [_slim(r) for r in f["trials"]]}, figure_markdown(f), t0,
+                   [prof.seed], models)
