@@ -1,0 +1,203 @@
+"""Write AdapGrasp-Sim to disk in the official AdapGraspDataset layout.
+
+Per split S in train, val, test, unseen and image NNNN:
+
+    S_img/NNNN.png      RGB 640 x 480
+    S_label/NNNN.json   official label: {"<category>[a]": [[x, y, width_i, width_e, height, angle_deg, rank], ...]}
+    S_depth/NNNN.npy    float32 (480, 640) metric depth (camera z), m
+    S_mask/NNNN.png     uint8 instance ids (0 background, i = i-th object of the scene JSON)
+    S_scene/NNNN.json   the scene (camera, objects, profiles, grasps in world and pixels)
+
+and `dataset.json` at the top (settings, counts, `complete`). Image i of a dataset is drawn from
+its own generator seeded by (seed, i), so the bytes do not depend on the number of workers or on
+which images were made before. Each file is written atomically and the label last, so an image
+counts as done exactly when its label exists; an interrupted run resumes where it stopped.
+"""
+from __future__ import annotations
+
+import io
+import json
+import multiprocessing as mp
+import os
+import sys
+from pathlib import Path
+
+import cv2
+import numpy as np
+
+from .. import fileio, grasp as G, sim
+from . import scene as S
+from .catalogue import CATEGORY_NAMES, UNSEEN_IDS
+
+SPLITS = ("train", "val", "test", "unseen")
+KINDS = ("img", "depth", "mask", "scene", "label")   # write order: the label last
+SUFFIX = {"img": ".png", "depth": ".npy", "mask": ".png", "scene": ".json", "label": ".json"}
+VERSION = 1
+FRACTIONS = {"val": 0.1, "test": 0.1, "unseen": 0.1}
+
+
+def split_sizes(images: int) -> dict:
+    """Images per split: 10% val, 10% test, 10% unseen (at least one each from 10 images), the rest train."""
+    if images < 1:
+        raise ValueError(f"images must be >= 1, got {images}")
+    sizes = {k: (max(1, int(round(images * f))) if images >= 10 else 0) for k, f in FRACTIONS.items()}
+    sizes["train"] = images - sum(sizes.values())
+    return {k: sizes[k] for k in SPLITS}
+
+
+def plan(images: int) -> list[tuple[str, int]]:
+    """(split, index within the split) of every global image index 0 .. images-1."""
+    out = []
+    for split, n in split_sizes(images).items():
+        out += [(split, i) for i in range(n)]
+    return out
+
+
+def settings(images: int, seed: int) -> dict:
+    """What determines the bytes of a dataset (compared before reusing a folder)."""
+    return {"generator": "adapgrasp_lite.synth", "version": VERSION, "images": int(images), "seed": int(seed),
+            "image_size": [S.WIDTH, S.HEIGHT], "fov_deg": S.FOV_DEG, "camera_heights": list(S.CAMERA_HEIGHTS),
+            "unseen_ids": list(UNSEEN_IDS), "splits": split_sizes(images)}
+
+
+def paths(root, split: str, index: int) -> dict:
+    root = Path(root)
+    return {k: root / f"{split}_{k}" / f"{index:04d}{SUFFIX[k]}" for k in KINDS}
+
+
+def is_complete(root, split: str, index: int) -> bool:
+    return all(f.exists() for f in paths(root, split, index).values())
+
+
+def label_dict(scene: dict) -> dict:
+    """The official label of a scene: key -> [[x, y, width_i, width_e, height, angle_deg, rank], ...]."""
+    out = {}
+    for obj in scene["objects"]:
+        g = np.asarray(obj["grasps_px"], dtype=np.float64).reshape(-1, 7)
+        if len(g) == 0:
+            continue
+        rank = G.gaw_to_rank(g[:, G.GAW])
+        out[obj["key"]] = [[round(float(r[G.X]), 2), round(float(r[G.Y]), 2), round(float(r[G.W]), 2),
+                            round(float(min(r[G.FGW], r[G.W])), 2), round(float(r[G.H]), 2),
+                            round(float(np.degrees(r[G.THETA])), 2), int(k)] for r, k in zip(g, rank)]
+    return out
+
+
+def make_image(seed: int, index: int, split: str, cid: int) -> dict:
+    """Everything of one image, as bytes per kind, plus a small summary."""
+    rng = np.random.default_rng([seed, index, 0])
+    scene = S.sample_scene(rng, unseen=(split == "unseen"))
+    S.annotate_scene(scene, np.random.default_rng([seed, index, 1]))
+    scene.update({"split": split, "seed": int(seed), "global_index": int(index)})
+    world = sim.build_scene(cid, scene)
+    rgb, depth, mask = sim.render(world, scene["K"], scene["cam_to_world"], S.WIDTH, S.HEIGHT,
+                                  scene["light_direction"])
+    ok, png = cv2.imencode(".png", rgb[..., ::-1])
+    ok2, mpng = cv2.imencode(".png", mask)
+    if not (ok and ok2):
+        raise RuntimeError(f"PNG encoding failed for image {index}")
+    buf = io.BytesIO()
+    np.save(buf, depth.astype(np.float32))
+    label = label_dict(scene)
+    return {"img": png.tobytes(), "depth": buf.getvalue(), "mask": mpng.tobytes(),
+            "scene": (json.dumps(scene, indent=1, sort_keys=True) + "\n").encode(),
+            "label": (json.dumps(label, sort_keys=True) + "\n").encode()}
+
+
+def write_image(root, split: str, index: int, files: dict) -> None:
+    """Write the files of one image atomically, the label last."""
+    ps = paths(root, split, index)
+    for k in KINDS:
+        fileio.write_bytes(ps[k], files[k])
+
+
+# --- worker processes --------------------------------------------------------------------------
+_CID = None
+
+
+def _init_worker():
+    global _CID
+    _CID = sim.connect()
+
+
+def _work(job):
+    root, seed, gi, split, li = job
+    write_image(root, split, li, make_image(seed, gi, split, _CID))
+    return gi
+
+
+def _clean_temporaries(root: Path) -> None:
+    """Remove temporary files an interrupted run left (atomic writes name them `.NNNN.*`)."""
+    for split in SPLITS:
+        for k in KINDS:
+            d = root / f"{split}_{k}"
+            if d.is_dir():
+                for f in d.iterdir():
+                    if f.name.startswith("."):
+                        f.unlink()
+
+
+def generate(out_dir, images: int = 3000, seed: int = 0, workers: int | None = None, progress: bool = True) -> Path:
+    """Generate AdapGrasp-Sim into `out_dir`; returns the folder.
+
+    Skips the work when `dataset.json` says a complete dataset with the same settings is there;
+    resumes an interrupted run with the same settings; refuses a folder holding other data.
+    """
+    root = Path(out_dir)
+    want = settings(images, seed)
+    meta_path = root / "dataset.json"
+    if meta_path.exists():
+        try:
+            meta = json.loads(meta_path.read_text())
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{meta_path}: not valid JSON ({e})") from None
+        if meta.get("settings") != want:
+            raise ValueError(f"{root} holds a dataset made with other settings ({meta.get('settings')}); "
+                             f"choose another --out or delete it")
+        if meta.get("complete"):
+            return root
+    elif root.exists() and any(root.iterdir()):
+        raise ValueError(f"{root} is not empty and has no dataset.json; choose an empty or new folder")
+    root.mkdir(parents=True, exist_ok=True)
+    _clean_temporaries(root)
+    fileio.write_json(meta_path, {"settings": want, "complete": False})
+    jobs = [(str(root), seed, gi, split, li) for gi, (split, li) in enumerate(plan(images))
+            if not is_complete(root, split, li)]
+    workers = min(2, os.cpu_count() or 1) if workers is None else int(workers)
+    from tqdm.auto import tqdm
+
+    bar = tqdm(total=images, initial=images - len(jobs), desc="AdapGrasp-Sim", unit="img", disable=not progress)
+    if workers <= 1 or len(jobs) <= 2:
+        cid = sim.connect()
+        try:
+            for job in jobs:
+                write_image(root, job[3], job[4], make_image(seed, job[2], job[3], cid))
+                bar.update(1)
+        finally:
+            sim.disconnect(cid)
+    else:
+        with mp.get_context("spawn").Pool(workers, initializer=_init_worker) as pool:
+            for _ in pool.imap_unordered(_work, jobs, chunksize=4):
+                bar.update(1)
+    bar.close()
+    from .stats import count
+
+    fileio.write_json(meta_path, {"settings": want, "complete": True, "counts": count(root)})
+    return root
+
+
+def generate_main(args) -> int:
+    """`adapgrasp data generate --out DIR --images N --seed S [--workers W]`."""
+    try:
+        root = generate(args.out, images=args.images, seed=args.seed, workers=args.workers, progress=True)
+    except ValueError as e:
+        print(f"adapgrasp data generate: {e}", file=sys.stderr)
+        return 2
+    meta = json.loads((root / "dataset.json").read_text())
+    c = meta["counts"]["total"]
+    print(f"{root}: {c['images']} images, {c['objects']} objects, {c['grasps']} grasps "
+          f"({', '.join(f'{k} {v}' for k, v in meta['settings']['splits'].items())})")
+    return 0
+
+
+__all__ = ["generate", "generate_main", "label_dict", "make_image", "plan", "split_sizes", "CATEGORY_NAMES"]
