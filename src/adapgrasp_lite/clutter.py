@@ -22,11 +22,14 @@ real volume during a descent into a pile, and the grasp outcome only needs "lift
 """
 from __future__ import annotations
 
+import json
 import math
 import os
 import shutil
 import tempfile
-from dataclasses import dataclass, field
+import time
+from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
@@ -510,3 +513,425 @@ def run_scene(seed: int, detector, depth_prioritization: bool, n_objects: int = 
             "grasped": min(n0, sum(r["grasped"] for r in records)),
             "collisions": sum(bool(r["collision"]) for r in records),
             "frames": frames if keep_frames else None}
+
+
+def hand_poses(seed: int, n: int, world: WorldConfig = WorldConfig(), max_tilt: float = 0.6) -> list:
+    """`n` hand poses above the pile: palm over the tray, 16-26 cm above its floor, any yaw, tilt
+    (roll, pitch) uniform in +-max_tilt radians."""
+    r = np.random.default_rng(seed)
+    a = world.tray_inner / 2 - 0.02
+    floor = world.tray_thickness
+    return [HandPose(float(r.uniform(-a, a)), float(r.uniform(-a, a)), float(floor + r.uniform(0.16, 0.26)),
+                     float(r.uniform(-np.pi, np.pi)), float(r.uniform(-max_tilt, max_tilt)),
+                     float(r.uniform(-max_tilt, max_tilt))) for _ in range(n)]
+
+
+def on_hand(frame: Frame, g) -> bool:
+    """Does grasp g's centre pixel lie on the hand (its instance mask)?"""
+    u, v = int(round(g[0])), int(round(g[1]))
+    return (frame.hand_id > 0 and 0 <= v < frame.mask.shape[0] and 0 <= u < frame.mask.shape[1]
+            and int(frame.mask[v, u]) == frame.hand_id)
+
+
+def run_hand_scenario(seed: int, detector, tests: int = 10, n_objects: int = 10,
+                      world_config: WorldConfig = WorldConfig(), keep_frames: bool = False) -> dict:
+    """One Table II scenario: a clutter scene and `tests` hand poses, each rendered without and with the marker.
+
+    Per test: `fpd` the detector's best-scoring grasp lies on the hand (no marker, no protection);
+    `fpd_dp` the first candidate after the safe range and depth prioritization lies on the hand;
+    `wrongful_stop` the gate stopped on the frame without a marker; `stopped` the gate stopped on the
+    frame with the marker; `hand_grasp_protected` with protection the robot would still grasp the hand.
+    """
+    from .safety import GRASP, SafetyStrategy
+
+    no_gate = SafetyStrategy(safety_config(world_config, depth_prioritization=True, aruco_gate=False))
+    gate = SafetyStrategy(safety_config(world_config, depth_prioritization=True, aruco_gate=True))
+    records, frames = [], []
+    with ClutterWorld(seed, n_objects, world_config) as w:
+        for t, pose in enumerate(hand_poses(HAND_SEED + seed, tests, world_config)):
+            w.add_hand(pose, marker=False)
+            f = w.render()
+            pred = detector(f.rgb, f.depth)
+            g = np.asarray(pred["grasps"], dtype=np.float64).reshape(-1, 7)
+            s = np.asarray(pred["scores"], dtype=np.float64).reshape(-1)
+            fpd = bool(len(g) and on_hand(f, g[int(np.argmax(s))]))
+            d0 = no_gate.decide(f.rgb, f.depth, predictions=pred)
+            fpd_dp = bool(d0.action == GRASP and on_hand(f, d0.best))
+            wrongful = gate.decide(f.rgb, f.depth, predictions=pred).reason == "marker"
+            w.add_hand(pose, marker=True)
+            fm = w.render()
+            dm = gate.decide(fm.rgb, fm.depth, detector=detector)
+            stopped = dm.reason == "marker"
+            records.append({"test": t, "pose": [pose.x, pose.y, pose.z, pose.yaw, pose.roll, pose.pitch],
+                            "hand_pixels": int((f.mask == f.hand_id).sum()), "fpd": fpd, "fpd_dp": fpd_dp,
+                            "wrongful_stop": wrongful, "stopped": stopped, "reason": dm.reason,
+                            "hand_grasp_protected": bool(dm.action == GRASP and on_hand(fm, dm.best))})
+            if keep_frames:
+                frames.append((f, pred, d0, fm, dm))
+    return {"seed": seed, "tests": records, "frames": frames if keep_frames else None}
+
+
+# --- the detectors -----------------------------------------------------------------------------------
+
+def checkpoint_detector(path, topk: int = 100):
+    """A trained checkpoint as a callable (rgb, depth) -> prediction dict (RGB only, every score kept:
+    the strategy takes the top-10 itself, as the paper takes the detector's top-n points)."""
+    from . import evaluate
+
+    det = evaluate.load_detector(path)
+
+    def detect(rgb, depth):
+        return evaluate.predict_image(det, rgb, threshold=0.0, topk=topk)
+
+    detect.info = getattr(det, "checkpoint_info", {"path": str(path)})
+    return detect
+
+
+_WORKER_DETECTORS: dict = {}
+
+
+def _init_worker():
+    import torch
+
+    torch.set_num_threads(1)
+
+
+def _job(job):
+    """(kind, detector or checkpoint path, seed, option, scale dict) -> result without frames.
+    In a worker process the detector comes as a checkpoint path and is loaded once per worker."""
+    kind, det, seed, option, sc = job
+    if isinstance(det, (str, Path)):
+        if str(det) not in _WORKER_DETECTORS:
+            _WORKER_DETECTORS[str(det)] = checkpoint_detector(det)
+        det = _WORKER_DETECTORS[str(det)]
+    if kind == "scene":
+        return run_scene(seed, det, option, n_objects=sc["objects"], max_attempts=sc["attempts"])
+    return run_hand_scenario(seed, det, tests=sc["tests"], n_objects=sc["objects"])
+
+
+def _map(jobs, workers: int, desc: str, progress: bool):
+    from tqdm import tqdm
+
+    if workers <= 1 or len(jobs) <= 1 or callable(jobs[0][1]):
+        return [_job(j) for j in tqdm(jobs, desc=desc, disable=not progress)]
+    import multiprocessing as mp
+
+    # spawn: a forked child of a process that already ran torch can deadlock in its thread pool
+    with mp.get_context("spawn").Pool(min(workers, len(jobs)), initializer=_init_worker) as pool:
+        return list(tqdm(pool.imap(_job, jobs, chunksize=1), total=len(jobs), desc=desc, disable=not progress))
+
+
+# --- Table I ---------------------------------------------------------------------------------------
+
+def table1(detectors: dict, profile: str = "book", scenes: int | None = None, workers: int = 1,
+           progress: bool = True) -> dict:
+    """Safety Table I: for each detector {name: checkpoint}, the same scenes with and without depth
+    prioritization. `detectors`: {name: checkpoint path, or a callable (rgb, depth) -> prediction dict
+    (run in this process)}. Per scene, out of 10 as in the paper: GC-R = attempts with a collision / attempts
+    allowed, G-Acc = objects grasped / objects in the tray (DPGC-R, DPG-Acc with prioritization)."""
+    sc = dict(SCALE[profile])
+    if scenes is not None:
+        sc["scenes"] = scenes
+    seeds = [SCENE_SEED + i for i in range(sc["scenes"])]
+    out = {"scale": sc, "seeds": seeds, "models": {}}
+    for name, det in detectors.items():
+        jobs = [("scene", det if callable(det) else str(det), s, dp, sc) for dp in (False, True) for s in seeds]
+        res = _map(jobs, workers, f"Table I {name}", progress)
+        plain, dp = res[:len(seeds)], res[len(seeds):]
+        out["models"][name] = summarize_table1(plain, dp, sc["attempts"])
+        out["models"][name]["detector"] = getattr(det, "__name__", str(det))
+    return out
+
+
+def summarize_table1(plain: list, dp: list, attempts: int) -> dict:
+    """Per-scene counts and overall percentages from `run_scene` results without / with prioritization."""
+    def rows(rs):
+        return ([r["collisions"] for r in rs], [r["grasped"] for r in rs], [r["objects"] for r in rs])
+
+    c0, g0, n0 = rows(plain)
+    c1, g1, n1 = rows(dp)
+    pct = lambda a, b: 100.0 * sum(a) / max(sum(b), 1)  # noqa: E731
+    return {
+        "gc_r": c0, "g_acc": g0, "dpgc_r": c1, "dpg_acc": g1, "objects": n0, "attempts": attempts,
+        "overall": {"gc_r": pct(c0, [attempts] * len(c0)), "g_acc": pct(g0, n0),
+                    "dpgc_r": pct(c1, [attempts] * len(c1)), "dpg_acc": pct(g1, n1)},
+        "marker_stops": sum(a["reason"] == "marker" for r in plain + dp for a in r["attempts"]),
+        "scenes": [{"seed": a["seed"], "plain": a["attempts"], "dp": b["attempts"]} for a, b in zip(plain, dp)],
+    }
+
+
+def table1_markdown(t: dict) -> str:
+    lines = []
+    for name, m in t["models"].items():
+        n = len(m["gc_r"])
+        lines += [f"**{name}**", "", "| Scenario | " + " | ".join(str(i + 1) for i in range(n)) + " | Overall (%) |",
+                  "|---" * (n + 2) + "|"]
+        for key, label, den in (("gc_r", "GC-R", "attempts"), ("g_acc", "G-Acc", "objects"),
+                                ("dpgc_r", "DPGC-R", "attempts"), ("dpg_acc", "DPG-Acc", "objects")):
+            dens = [m["attempts"]] * n if den == "attempts" else m["objects"]
+            cells = [f"{v}/{d}" for v, d in zip(m[key], dens)]
+            lines.append(f"| {label} | " + " | ".join(cells) + f" | {m['overall'][key]:.1f} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+# --- Table II --------------------------------------------------------------------------------------
+
+def table2(detectors: dict, profile: str = "book", scenarios: int | None = None, workers: int = 1,
+           progress: bool = True) -> dict:
+    """Safety Table II: per scenario, FPD-R (best grasp on the hand, no protection) and FPP-R (the gate
+    stops the robot, marker on the hand), over `tests` hand poses; plus the wrongful-stop rate."""
+    sc = dict(SCALE[profile])
+    if scenarios is not None:
+        sc["scenarios"] = scenarios
+    seeds = [SCENE_SEED + 500 + i for i in range(sc["scenarios"])]
+    out = {"scale": sc, "seeds": seeds, "models": {}}
+    for name, det in detectors.items():
+        res = _map([("hand", det if callable(det) else str(det), s, None, sc) for s in seeds], workers,
+                   f"Table II {name}", progress)
+        out["models"][name] = summarize_table2(res)
+        out["models"][name]["detector"] = getattr(det, "__name__", str(det))
+    return out
+
+
+def summarize_table2(res: list) -> dict:
+    def col(key):
+        return [sum(bool(t[key]) for t in r["tests"]) for r in res]
+
+    n = [len(r["tests"]) for r in res]
+    m = {k: col(k) for k in ("fpd", "fpd_dp", "stopped", "wrongful_stop", "hand_grasp_protected")}
+    m["tests"] = n
+    tot = max(sum(n), 1)
+    m["overall"] = {k: 100.0 * sum(m[k]) / tot for k in ("fpd", "fpd_dp", "stopped", "wrongful_stop",
+                                                         "hand_grasp_protected")}
+    m["scenarios"] = [{"seed": r["seed"], "tests": r["tests"]} for r in res]
+    return m
+
+
+def table2_markdown(t: dict) -> str:
+    lines = []
+    for name, m in t["models"].items():
+        k = len(m["tests"])
+        lines += [f"**{name}**", "", "| Scenario | " + " | ".join(str(i + 1) for i in range(k)) + " | Overall (%) |",
+                  "|---" * (k + 2) + "|"]
+        for key, label in (("fpd", "FPD-R (best grasp on the hand, no protection)"),
+                           ("fpd_dp", "FPD-R after depth prioritization"),
+                           ("stopped", "FPP-R (stopped by the marker)"),
+                           ("hand_grasp_protected", "hand still grasped with protection"),
+                           ("wrongful_stop", "wrongful stops (no marker)")):
+            cells = [f"{v}/{d}" for v, d in zip(m[key], m["tests"])]
+            lines.append(f"| {label} | " + " | ".join(cells) + f" | {m['overall'][key]:.1f} |")
+        lines.append("")
+    return "\n".join(lines)
+
+
+# --- beyond the paper: marker detection robustness -----------------------------------------------------
+
+ROBUSTNESS = {  # one factor varied at a time around the nominal marker (60 px, flat, sharp, clean)
+    "size_px": [6, 8, 10, 12, 16, 24, 40, 60],
+    "tilt_deg": [0, 30, 50, 60, 70, 75, 80, 85],
+    "blur_px": [0, 3, 5, 7, 9, 11, 15, 21],
+    "noise_sigma": [0, 10, 20, 30, 45, 60, 80, 100],
+}
+NOMINAL = {"size_px": 60, "tilt_deg": 0, "blur_px": 0, "noise_sigma": 0}
+
+
+def paste_marker(background, rng, size_px: float, tilt_deg: float = 0.0, blur_px: int = 0,
+                 noise_sigma: float = 0.0, marker_id: int = MARKER_ID, focal: float = 580.0) -> np.ndarray:
+    """A copy of `background` (H, W, 3) uint8 with the printed marker seen in perspective.
+
+    The black square is `size_px` pixels wide when seen face-on; the marker plane is turned by
+    `tilt_deg` about a random in-plane axis (pinhole with `focal` pixels at 0.35 m), placed at a random
+    spot; then the whole frame gets a linear motion blur of `blur_px` pixels in a random direction and
+    Gaussian sensor noise of `noise_sigma` grey levels.
+    """
+    import cv2
+
+    img = background.copy()
+    h, w = img.shape[:2]
+    if size_px <= 0:  # no marker: only the degradations (for the wrongful-stop count)
+        return _degrade(img, rng, blur_px, noise_sigma)
+    border = 0.25
+    m = marker_image(marker_id, pixels=120, border=border)
+    n = m.shape[0]
+    z = 0.35
+    side = size_px * (1 + 2 * border) * z / focal  # metres, quiet zone included
+    sq = np.array([[-1, -1, 0], [1, -1, 0], [1, 1, 0], [-1, 1, 0]], dtype=np.float64) * side / 2
+    t, phi = np.radians(tilt_deg), rng.uniform(0, 2 * np.pi)
+    Rx = np.array([[1, 0, 0], [0, np.cos(t), -np.sin(t)], [0, np.sin(t), np.cos(t)]])
+    Rz = np.array([[np.cos(phi), -np.sin(phi), 0], [np.sin(phi), np.cos(phi), 0], [0, 0, 1]])
+    pts = sq @ (Rz @ Rx @ Rz.T).T @ Rz.T  # tilt about a random axis, then a random in-plane turn
+    margin = size_px * (1 + 2 * border)
+    cu, cv = rng.uniform(margin, w - margin), rng.uniform(margin, h - margin)
+    uv = focal * pts[:, :2] / (z + pts[:, 2:3]) + [cu, cv]
+    src = np.array([[0, 0], [n - 1, 0], [n - 1, n - 1], [0, n - 1]], dtype=np.float32)
+    Hm = cv2.getPerspectiveTransform(src, uv.astype(np.float32))
+    warped = cv2.warpPerspective(m, Hm, (w, h), flags=cv2.INTER_AREA if size_px < 40 else cv2.INTER_LINEAR)
+    cover = cv2.warpPerspective(np.full_like(m, 255), Hm, (w, h)) > 127
+    img[cover] = warped[cover][:, None]
+    return _degrade(img, rng, blur_px, noise_sigma)
+
+
+def _degrade(img, rng, blur_px: int, noise_sigma: float) -> np.ndarray:
+    """Linear motion blur of `blur_px` pixels in a random direction, then Gaussian noise (grey levels)."""
+    import cv2
+
+    if blur_px > 1:
+        k = np.zeros((blur_px, blur_px), np.float32)
+        k[blur_px // 2, :] = 1.0 / blur_px
+        rot = cv2.getRotationMatrix2D(((blur_px - 1) / 2, (blur_px - 1) / 2), float(rng.uniform(0, 180)), 1.0)
+        k = cv2.warpAffine(k, rot, (blur_px, blur_px))
+        img = cv2.filter2D(img, -1, k / max(k.sum(), 1e-9))
+    if noise_sigma > 0:
+        img = np.clip(img.astype(np.float64) + rng.normal(0, noise_sigma, img.shape), 0, 255).astype(np.uint8)
+    return img
+
+
+def marker_robustness(reps: int = 12, seed: int = 0, background=None) -> dict:
+    """Detection rate of the ArUco gate as each factor of `ROBUSTNESS` varies (others nominal), and the
+    wrongful-stop count on the unmodified backgrounds. The background is a rendered clutter scene."""
+    from .safety import ArucoGate
+
+    gate = ArucoGate(MARKER_DICT)
+    if background is None:
+        with ClutterWorld(SCENE_SEED + 900, 10) as w:
+            background = w.render().rgb
+    rng = np.random.default_rng(seed)
+    rates = {}
+    for factor, values in ROBUSTNESS.items():
+        rates[factor] = []
+        for v in values:
+            kw = dict(NOMINAL)
+            kw[factor] = v
+            hits = sum(gate(paste_marker(background, rng, **kw)) for _ in range(reps))
+            rates[factor].append(hits / reps)
+    # wrongful stops: the same degradations on the frame without a marker
+    false = {k: [sum(gate(paste_marker(background, rng, 0, **{k: v})) for _ in range(reps)) for v in ROBUSTNESS[k]]
+             for k in ("blur_px", "noise_sigma")}
+    return {"values": ROBUSTNESS, "rates": rates, "reps": reps, "nominal": NOMINAL, "false_detections": false,
+            "false_detection_frames": reps * sum(len(ROBUSTNESS[k]) for k in false)}
+
+
+def plot_robustness(rob: dict, ax=None):
+    """Four panels: detection rate vs marker size, tilt, motion blur and noise."""
+    import matplotlib.pyplot as plt
+
+    labels = {"size_px": "marker side (pixels)", "tilt_deg": "tilt (degrees)", "blur_px": "motion blur (pixels)",
+              "noise_sigma": "noise sigma (grey levels)"}
+    fig, axes = plt.subplots(1, 4, figsize=(14, 3), sharey=True) if ax is None else (None, ax)
+    for a, (k, lab) in zip(axes, labels.items()):
+        a.plot(rob["values"][k], rob["rates"][k], "o-")
+        a.set_xlabel(lab)
+        a.set_ylim(-0.05, 1.05)
+        a.grid(alpha=0.3)
+    axes[0].set_ylabel(f"detection rate ({rob['reps']} per point)")
+    return fig
+
+
+# --- commands ------------------------------------------------------------------------------------------
+
+DETECTORS = {"GR-CNN-M": "grcnn", "AdapGraspNet": "adapgrasp"}
+
+
+def profile_checkpoints(profile: str) -> dict:
+    """{display name: checkpoint path} of the profile's trained detectors (training them if missing)."""
+    from . import artifacts
+
+    out = {}
+    for name, model in DETECTORS.items():
+        run = Path(artifacts.ensure_checkpoint(model, profile, progress=False))
+        out[name] = run / "checkpoint.pt" if run.is_dir() else run
+    return out
+
+
+def results_path(name: str, profile: str) -> Path:
+    from . import artifacts
+
+    return artifacts.home() / "results" / profile / f"{name}.json"
+
+
+def _write(name: str, profile: str, table: dict, markdown: str, command: str, seeds, started: float) -> Path:
+    from . import artifacts, fileio
+
+    table = dict(table)
+    table["provenance"] = artifacts.provenance(command, profile, seeds, started=started)
+    path = results_path(name, profile)
+    fileio.write_json(path, table)
+    fileio.write_text(path.with_suffix(".md"), markdown + "\n")
+    return path
+
+
+def run_table1(profile: str, checkpoints: dict | None = None, scenes: int | None = None, workers: int = 1,
+               progress: bool = True) -> dict:
+    """Table I with provenance, written to results/<profile>/safety_table1.json (+ .md)."""
+    started = time.time()
+    checkpoints = profile_checkpoints(profile) if checkpoints is None else checkpoints
+    t = table1(checkpoints, profile, scenes, workers, progress)
+    cmd = f"adapgrasp sim safety-table1 --profile {profile}" + (f" --trials {scenes}" if scenes else "")
+    _write("safety_table1", profile, t, table1_markdown(t), cmd, t["seeds"], started)
+    return json.loads(results_path("safety_table1", profile).read_text())
+
+
+def run_table2(profile: str, checkpoints: dict | None = None, scenarios: int | None = None, workers: int = 1,
+               progress: bool = True) -> dict:
+    """Table II and the marker-robustness sweep with provenance: results/<profile>/safety_table2.json (+ .md)."""
+    started = time.time()
+    checkpoints = profile_checkpoints(profile) if checkpoints is None else checkpoints
+    t = table2(checkpoints, profile, scenarios, workers, progress)
+    t["robustness"] = marker_robustness(reps=SCALE[profile]["robust_reps"])
+    cmd = f"adapgrasp sim safety-table2 --profile {profile}" + (f" --trials {scenarios}" if scenarios else "")
+    _write("safety_table2", profile, t, table2_markdown(t), cmd, t["seeds"], started)
+    return json.loads(results_path("safety_table2", profile).read_text())
+
+
+def load_or_run(name: str, profile: str, **kw) -> dict:
+    """The stored results/<profile>/<name>.json when it exists and was made by the same code
+    (same git commit, clean tree), else run it now."""
+    from . import artifacts
+
+    path = results_path(name, profile)
+    if path.exists():
+        t = json.loads(path.read_text())
+        commit = t.get("provenance", {}).get("git_commit", "")
+        if commit == artifacts.git_commit() and not commit.endswith("-dirty") and commit != "unknown":
+            return t
+    return (run_table1 if name == "safety_table1" else run_table2)(profile, **kw)
+
+
+def _main(args, which: str) -> int:
+    import sys
+
+    from . import profiles
+
+    try:
+        profiles.get(args.profile)
+    except ValueError as e:
+        print(f"adapgrasp sim: {e}", file=sys.stderr)
+        return 2
+    checkpoints = None
+    if args.model:
+        p = Path(args.model)
+        if not p.exists():
+            print(f"adapgrasp sim {which}: checkpoint {p} does not exist", file=sys.stderr)
+            return 2
+        checkpoints = {p.parent.name or p.stem: p}
+    run = run_table1 if which == "safety-table1" else run_table2
+    try:
+        t = run(args.profile, checkpoints, args.trials, max(1, int(args.workers or 1)))
+    except (ValueError, FileNotFoundError) as e:
+        print(f"adapgrasp sim {which}: {e}", file=sys.stderr)
+        return 1
+    name = "safety_table1" if which == "safety-table1" else "safety_table2"
+    print((table1_markdown if which == "safety-table1" else table2_markdown)(t))
+    print(f"wrote {results_path(name, args.profile)}")
+    return 0
+
+
+def table1_main(args) -> int:
+    """`adapgrasp sim safety-table1 [--model CKPT] [--profile P] [--trials SCENES] [--workers W]`."""
+    return _main(args, "safety-table1")
+
+
+def table2_main(args) -> int:
+    """`adapgrasp sim safety-table2 [--model CKPT] [--profile P] [--trials SCENARIOS] [--workers W]`."""
+    return _main(args, "safety-table2")
