@@ -100,9 +100,11 @@ ORACLE = "oracle"             # TrialSpec.model: the scene's own annotation as t
 
 
 def oracle_prediction(scene: dict, seed: int) -> dict:
-    """The annotated grasps of every object in `scene` as a prediction dict (scores 1).
+    """The annotated grasps of every object in `scene` as a prediction dict.
 
     A control, not a detector: it separates the physics and the annotation from the model.
+    Scores are drawn uniformly in [0.5, 1) (seeded), so a score-ordered ("GAW ignored") run
+    picks annotated grasps in random order rather than in the annotation's order along the axis.
     """
     from . import grasp as G
     from .synth import scene as S
@@ -112,7 +114,8 @@ def oracle_prediction(scene: dict, seed: int) -> dict:
     rows = [g for o in sc["objects"] for g in o["grasps_px"]]
     g = np.asarray(rows, dtype=np.float64).reshape(-1, 7) if rows else G.empty()
     labels = [o["category"] for o in sc["objects"] for _ in o["grasps_px"]]
-    return {"grasps": g, "scores": np.ones(len(g)), "labels": np.asarray(labels, dtype=np.int64)}
+    scores = np.random.default_rng(seed + 1).uniform(0.5, 1.0, len(g))
+    return {"grasps": g, "scores": scores, "labels": np.asarray(labels, dtype=np.int64)}
 
 
 def trial_prediction(detector, rgb) -> dict:
@@ -378,8 +381,9 @@ def main(args) -> int:
         return _fail(f"--trials must be >= 1, got {args.trials}")
     if getattr(args, "workers", 2) is not None and args.workers < 1:
         return _fail(f"--workers must be >= 1, got {args.workers}")
-    if getattr(args, "model", None) is not None and not Path(args.model).is_file():
-        return _fail(f"--model {args.model}: no such checkpoint file")
+    model = getattr(args, "model", None)
+    if model is not None and model != ORACLE and not Path(model).is_file():
+        return _fail(f"--model {model}: no such checkpoint file (or '{ORACLE}' for the annotation control)")
     mod, fn = EXPERIMENTS[name].split(":")
     try:
         func = getattr(importlib.import_module(f"adapgrasp_lite.{mod}"), fn)
@@ -536,7 +540,9 @@ def figure_markdown(f: dict) -> str:
 def _setup(args, need_two: bool):
     prof = profiles.get(args.profile)
     trials = args.trials if args.trials is not None else prof.sim_trials
-    if args.model is not None:
+    if args.model == ORACLE:
+        models = {"with": ORACLE, "without": ORACLE}
+    elif args.model is not None:
         models = {"with": args.model, "without": getattr(args, "baseline", None)}
         if need_two and models["without"] is None:
             models["without"] = default_models(args.profile)["without"]

@@ -1,0 +1,57 @@
+"""The Panda arm demo (arm.py): IK reaches, the finger axis follows yaw, the demo clears a table."""
+import numpy as np
+import pybullet as p
+import pytest
+
+from adapgrasp_lite import arm, camera, experiments, sim
+
+
+@pytest.fixture
+def world():
+    cid = sim.connect()
+    yield cid
+    sim.disconnect(cid)
+
+
+def _box(cid, half, pos):
+    col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=cid)
+    b = p.createMultiBody(0.1, col, -1, pos, physicsClientId=cid)
+    p.changeDynamics(b, -1, lateralFriction=1.0, physicsClientId=cid)
+    return b
+
+
+@pytest.mark.parametrize("yaw", [0.0, np.pi / 2])
+def test_ik_reaches_and_fingers_close_along_yaw(world, yaw):
+    panda = arm.Panda(world, base_position=(-0.5, 0.0, 0.0))
+    # a 4 cm x 10 cm box: the jaws must end 4 cm apart when the finger axis is along its short side
+    half = [0.02, 0.05, 0.03] if yaw == 0.0 else [0.05, 0.02, 0.03]
+    box = _box(world, half, [0.0, 0.0, 0.03])
+    assert panda.move_to([0.0, 0.0, 0.2], yaw, steps=480) < 0.01
+    panda.set_width(arm.MAX_WIDTH)
+    panda.step(60)
+    assert panda.move_to([0.0, 0.0, 0.03], yaw, steps=480) < 0.01
+    panda.set_width(0.0)
+    panda.step(120)
+    assert panda.finger_width() == pytest.approx(0.04, abs=0.004)
+    panda.move_linear([0.0, 0.0, 0.25], yaw)
+    assert p.getBasePositionAndOrientation(box, physicsClientId=world)[0][2] > 0.15   # lifted with the hand
+
+
+def test_demo_scene_objects_in_view_and_apart():
+    sc = arm.demo_scene(seed=3, objects=4)
+    K, T = np.asarray(sc["K"]), np.asarray(sc["cam_to_world"])
+    assert len(sc["objects"]) == 4
+    pos = np.array([o["position"] for o in sc["objects"]])
+    uv = camera.world_to_pixel(pos, K, T)
+    assert (uv[:, 0] > 0).all() and (uv[:, 0] < 640).all() and (uv[:, 1] > 0).all() and (uv[:, 1] < 480).all()
+    d = np.linalg.norm(pos[:, None, :2] - pos[None, :, :2], axis=-1) + np.eye(4)
+    assert d.min() > 0.03
+
+
+def test_demo_runs_to_an_empty_table_with_frames():
+    r = arm.run_demo(experiments.ORACLE, seed=0, objects=2)
+    assert r.cleared and r.remaining == 0 and r.stop_reason == "table empty"
+    assert sum(g["success"] for g in r.grasps) == 2
+    assert len(r.frames) >= 2 + 3 * len(r.grasps) and r.frames[0].image.shape == (240, 320, 3)
+    fig = arm.frame_strip(r.frames)
+    assert len(fig.axes) >= len(r.frames)

@@ -1,0 +1,111 @@
+"""The simulated experiments (experiments.py): dispatch, geometry of the executor, trials, results files."""
+import argparse
+import json
+
+import numpy as np
+import pytest
+
+from adapgrasp_lite import execution as E
+from adapgrasp_lite import experiments as X
+from adapgrasp_lite import sim
+from adapgrasp_lite.synth import catalogue as C
+
+
+def ns(**kw):
+    base = dict(experiment="table4", model=X.ORACLE, profile="smoke", trials=1, workers=1)
+    base.update(kw)
+    return argparse.Namespace(**base)
+
+
+def test_dispatch_table_and_bad_arguments(capsys):
+    assert set(X.EXPERIMENTS) == {"table4", "table5", "fig5", "fig6", "safety-table1", "safety-table2"}
+    assert X.EXPERIMENTS["safety-table1"] == "clutter:table1_main"
+    assert X.EXPERIMENTS["safety-table2"] == "clutter:table2_main"
+    assert X.main(ns(experiment="table9")) == 2
+    assert "unknown experiment 'table9'" in capsys.readouterr().err
+    assert X.main(ns(trials=0)) == 2
+    assert "--trials" in capsys.readouterr().err
+    assert X.main(ns(workers=0)) == 2
+    assert X.main(ns(model="/nonexistent/checkpoint.pt")) == 2
+    assert "no such checkpoint" in capsys.readouterr().err
+    assert X.main(ns(profile="huge")) == 2
+
+
+def test_count_outcomes_by_hand():
+    rs = [{"outcome": o} for o in ["success", "success", "damaged", "unstable", "no_grasp"]]
+    c = X.count_outcomes(rs)
+    assert (c["success"], c["damaged"], c["unstable"], c["no_grasp"], c["trials"]) == (2, 1, 1, 1, 5)
+    assert c["accuracy"] == pytest.approx(40.0)
+
+
+def test_grasp_point_moves_along_the_camera_ray():
+    # camera 0.5 m above the origin looking down; the surface point seen at (0.1, 0, 0.04)
+    T = np.eye(4)
+    T[:3, :3] = np.diag([1.0, -1.0, -1.0])
+    T[2, 3] = 0.5
+    plan = type("P", (), {"position_robot": np.array([0.1, 0.0, 0.04])})()
+    pos, scale = X.grasp_point(plan, T)
+    z = X.grasp_height(0.04)
+    assert z == pytest.approx(0.02)                         # mid-height of a 4 cm object
+    t = (0.5 - z) / (0.5 - 0.04)
+    np.testing.assert_allclose(pos, [0.1 * t, 0.0, z], atol=1e-12)
+    assert scale == pytest.approx(t)
+    # a thin object: the pads stop above the table
+    assert X.grasp_height(0.005) == pytest.approx(sim.gripper_spec("compliant").pad_height / 2 + X.PAD_CLEARANCE)
+
+
+def test_target_under_uses_the_mask_then_the_nearest_object():
+    inst = np.zeros((40, 60), dtype=np.uint8)
+    inst[10:20, 10:20] = 1
+    inst[25:35, 40:50] = 2
+    plan = lambda x, y: type("P", (), {"grasp": np.array([x, y, 10, 5, 0, 5, 0.5])})()
+    assert X.target_under(plan(15, 15), inst, [7, 8]) == 0
+    assert X.target_under(plan(45, 30), inst, [7, 8]) == 1
+    assert X.target_under(plan(38, 30), inst, [7, 8]) == 1    # on the table, nearest to object 2
+    assert X.target_under(plan(5, 5), np.zeros_like(inst), [7, 8]) == -1
+
+
+def test_force_threshold_holds_every_catalogue_object():
+    f = X.force_threshold()
+    spec = sim.gripper_spec("compliant")
+    need = [sim.HOLD_MARGIN * c["mass"][1] * sim.GRAVITY / (2 * c["friction"] * spec.pad_friction) for c in C.CATALOGUE]
+    assert f >= max(need) - 1e-12 and f == pytest.approx(max(need))
+    # ... and it exceeds the damage limit of the weakest objects: the reason FGW matters
+    assert f > min(c["damage_force"] for c in C.CATALOGUE)
+
+
+def test_single_object_scene_is_seeded_and_in_view():
+    a, b = X.single_object_scene(3, seed=11), X.single_object_scene(3, seed=11)
+    assert json.dumps(a) == json.dumps(b)
+    assert json.dumps(a) != json.dumps(X.single_object_scene(3, seed=12))
+    assert [o["category"] for o in a["objects"]] == [3]
+
+
+def test_oracle_trial_result_fields_and_rigid_force_closing_damages_the_cup():
+    cup = C.category("plastic_cup")["id"]
+    r = X.run_trial(X.TrialSpec(model=X.ORACLE, categories=(cup,), seed=5, gripper="rigid", use_fgw=False))
+    assert r["outcome"] in ("success", "damaged", "unstable", "no_grasp")
+    assert r["target_category"] == cup and r["plan"]["final_width"] is None
+    json.dumps(r)
+    # the rigid finger closing to the fixed force exceeds the cup's damage limit (paper Fig. 5)
+    assert r["outcome"] == "damaged" and r["sim"]["peak_force"] > r["sim"]["damage_force"]
+
+
+def test_run_trials_parallel_equals_serial():
+    specs = [X.TrialSpec(model=X.ORACLE, categories=(c,), seed=c) for c in (0, 7)]
+    serial = X.run_trials(specs, workers=1, progress=False)
+    par = X.run_trials(specs, workers=2, progress=False)
+    strip = lambda r: {k: v for k, v in r.items() if k != "wall_s"}
+    assert [strip(r) for r in serial] == [strip(r) for r in par]
+
+
+def test_table4_command_writes_results_with_provenance(tmp_path, monkeypatch, capsys):
+    monkeypatch.setenv("ADAPGRASP_HOME", str(tmp_path))
+    assert X.main(ns(experiment="table4", trials=2)) == 0
+    out = json.loads((tmp_path / "results" / "smoke" / "table4.json").read_text())
+    assert out["rows"]["single"]["trials"] == 2 and out["rows"]["multi"]["trials"] == 2
+    assert out["provenance"]["profile"] == "smoke" and "adapgrasp sim table4" in out["provenance"]["command"]
+    assert all(len(t["categories"]) >= 2 for t in out["trials"] if t["label"] == "multi")
+    assert set(c for t in out["trials"] for c in t["categories"]) <= set(C.UNSEEN_IDS)
+    md = (tmp_path / "results" / "smoke" / "table4.md").read_text()
+    assert md.startswith("| Method |") and "Single object" in md
