@@ -100,7 +100,7 @@ def run_notebook(path, out, profile: str = "book", timeout: int | None = DEFAULT
     with fileio.atomic_path(out) as tmp:
         try:
             papermill.execute_notebook(
-                str(path), str(tmp), parameters={"profile": profile}, kernel_name=KERNEL,
+                str(path), str(tmp), parameters={"profile": profile}, kernel_name=KERNEL, language="python",
                 cwd=str(path.parent), execution_timeout=timeout, progress_bar=False, log_output=False,
             )
         except Exception as exc:  # papermill's own errors and kernel start-up failures alike
