@@ -16,9 +16,9 @@ descends, closes to FGW and lifts. A collision is any contact between a gripper 
 other than the target (the instance under the grasp centre) during the descent and the closing
 (`p.getContactPoints`). A grasp succeeds when an object rises with the gripper.
 
-The gripper here is a small floating two-finger multibody (palm + two prismatic fingers) driven
-by a fixed constraint; it is written for this module because a collision test needs the fingers'
-real volume during a descent into a pile, and the grasp outcome only needs "lifted or not".
+The objects are instances of the synthetic catalogue (`synth`, the categories the detectors were
+trained on, seen split only) and the gripper is `sim.Gripper`, the floating parallel-jaw gripper of
+the AdapGrasp experiments, so one set of dynamics serves every chapter.
 """
 from __future__ import annotations
 
@@ -53,10 +53,10 @@ class WorldConfig:
     camera_height: float = 0.60      # camera above the table, looking straight down
     near: float = 0.1
     far: float = 2.0
-    tray_inner: float = 0.20         # inner side of the square tray
+    tray_inner: float = 0.30         # inner side of the square tray
     tray_wall: float = 0.05          # wall height
     tray_thickness: float = 0.01
-    drop_height: tuple = (0.05, 0.25)  # objects are released this high above the tray floor
+    drop_height: tuple = (0.08, 0.30)  # objects are released this high above the tray floor
     drop_spread: float = 0.045       # ... within this distance of the tray centre, so that they pile up
     settle_steps: int = 360
     marker_size: float = 0.05        # side of the black marker square on the palm
@@ -132,10 +132,13 @@ class ClutterWorld:
         self.static = [self._box([0.6, 0.6, 0.01], [0, 0, -0.01], (0.55, 0.5, 0.45, 1))]  # table, top at z=0
         self._build_tray()
         self.objects: list[int] = []
+        self.categories: list[int] = []
         self.hand: int | None = None
         self.marker: int | None = None
-        for _ in range(n_objects):
-            self._drop_object()
+        from .synth.catalogue import SEEN_IDS
+
+        for cat in self.rng.choice(SEEN_IDS, size=n_objects, replace=n_objects > len(SEEN_IDS)):
+            self._drop_object(cat)
             self.step(60)
         self.step(config.settle_steps)
         self.remove_outside()
@@ -157,31 +160,22 @@ class ClutterWorld:
             half = [t, a + 2 * t, h] if sx else [a + 2 * t, t, h]
             self.static.append(self._box(half, [sx * (a + t), sy * (a + t), 2 * t + h], col))
 
-    def _drop_object(self):
-        """One random primitive (box, cylinder or sphere; graspable sizes) released above the tray."""
+    def _drop_object(self, category: int):
+        """One instance of a catalogue category (`synth.scene.instantiate`, `sim.add_object`), released
+        above the tray with a random yaw and a small tilt, so that it lands on what is already there."""
+        from . import sim
+        from .synth import scene as synth_scene
+
         p, c, r = self.p, self.client, self.rng
-        kind = r.choice(["box", "box", "cylinder", "cylinder", "sphere"])
-        rgba = PALETTE[len(self.objects) % len(PALETTE)]
-        if kind == "box":
-            half = [r.uniform(0.012, 0.025), r.uniform(0.02, 0.05), r.uniform(0.012, 0.03)]
-            col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=c)
-            vis = p.createVisualShape(p.GEOM_BOX, halfExtents=half, rgbaColor=rgba, physicsClientId=c)
-        elif kind == "cylinder":
-            rad, ln = r.uniform(0.012, 0.025), r.uniform(0.04, 0.10)
-            col = p.createCollisionShape(p.GEOM_CYLINDER, radius=rad, height=ln, physicsClientId=c)
-            vis = p.createVisualShape(p.GEOM_CYLINDER, radius=rad, length=ln, rgbaColor=rgba, physicsClientId=c)
-        else:
-            rad = r.uniform(0.018, 0.03)
-            col = p.createCollisionShape(p.GEOM_SPHERE, radius=rad, physicsClientId=c)
-            vis = p.createVisualShape(p.GEOM_SPHERE, radius=rad, rgbaColor=rgba, physicsClientId=c)
         a = self.config.drop_spread
+        k = len(self.objects)
+        obj = synth_scene.instantiate(int(category), r, [0.0, 0.0, 0.0], 0.0, str(category), k + 1)
+        b = sim.add_object(c, obj)
         pos = [r.uniform(-a, a), r.uniform(-a, a), self.floor_z + r.uniform(*self.config.drop_height)]
-        orn = p.getQuaternionFromEuler(r.uniform(-np.pi, np.pi, size=3).tolist())
-        b = p.createMultiBody(float(r.uniform(0.05, 0.2)), col, vis, basePosition=pos, baseOrientation=orn,
-                              physicsClientId=c)
-        p.changeDynamics(b, -1, lateralFriction=1.0, spinningFriction=0.002, rollingFriction=0.0005,
-                         physicsClientId=c)
+        orn = p.getQuaternionFromEuler([r.uniform(-0.3, 0.3), r.uniform(-0.3, 0.3), r.uniform(-np.pi, np.pi)])
+        p.resetBasePositionAndOrientation(b, pos, orn, physicsClientId=c)
         self.objects.append(b)
+        self.categories.append(int(category))
 
     def add_hand(self, pose: HandPose, marker: bool = False):
         """Place the hand-like object (static, held in the air) at `pose`, with a marker on the palm's back."""
@@ -288,125 +282,88 @@ class ClutterWorld:
 
 @dataclass(frozen=True)
 class GripperConfig:
-    """The floating parallel-jaw gripper (metres, newtons)."""
+    """How the floating gripper of `sim` (`sim.Gripper`) executes a clutter grasp (metres, newtons, m/s)."""
 
-    finger_half: tuple = (0.006, 0.011, 0.03)   # across the opening, along the jaw, height
-    palm_half: tuple = (0.058, 0.014, 0.012)
-    grip_depth: float = 0.018        # fingertips go this far below the grasp point's surface
-    clearance: float = 0.003         # fingertips stay this far above the tray floor
-    approach_height: float = 0.18    # start of the descent above the grasp point
-    speed: float = 0.4               # m/s, descent and lift
+    kind: str = "compliant"          # `sim.GRIPPERS` entry
+    grip_depth: float = 0.015        # the jaws close this far below the grasp point's surface
+    clearance: float = 0.004         # the pads stay this far above the tray floor
+    approach_height: float = 0.15    # start of the descent above the grasp point
+    speed: float = 0.4               # descent and lift
+    close_force: float = 10.0        # closing without FGW: each finger pushes at most this (sim.FIRM_FORCE)
+    close_speed: float = 0.15        # each finger, m/s
+    settle_steps: int = 30           # after the fingers could have met
     lift: float = 0.12
-    grip_force: float = 15.0
     success_rise: float = 0.06       # an object that rose this much with the gripper is grasped
 
 
-class Gripper:
-    """A floating two-finger gripper in a ClutterWorld: palm (base) and two prismatic fingers along local x."""
+def _hold_orientation(world: ClutterWorld, g) -> None:
+    """Re-create the gripper's fixed constraint with the yaw as the *child* (world-side) frame.
 
-    def __init__(self, world: ClutterWorld, config: GripperConfig = GripperConfig()):
-        p, c = world.p, world.client
-        self.world, self.config, self.p, self.c = world, config, p, c
-        fh, ph = list(config.finger_half), list(config.palm_half)
-        palm_col = p.createCollisionShape(p.GEOM_BOX, halfExtents=ph, physicsClientId=c)
-        palm_vis = p.createVisualShape(p.GEOM_BOX, halfExtents=ph, rgbaColor=[0.3, 0.3, 0.3, 1], physicsClientId=c)
-        f_col = p.createCollisionShape(p.GEOM_BOX, halfExtents=fh, physicsClientId=c)
-        f_vis = p.createVisualShape(p.GEOM_BOX, halfExtents=fh, rgbaColor=[0.5, 0.5, 0.5, 1], physicsClientId=c)
-        z = -ph[2] - fh[2]
-        self.body = p.createMultiBody(
-            0.5, palm_col, palm_vis, basePosition=[0, 0, 1.0],
-            linkMasses=[0.05, 0.05], linkCollisionShapeIndices=[f_col, f_col], linkVisualShapeIndices=[f_vis, f_vis],
-            linkPositions=[[fh[0], 0, z], [-fh[0], 0, z]], linkOrientations=[[0, 0, 0, 1]] * 2,
-            linkInertialFramePositions=[[0, 0, 0]] * 2, linkInertialFrameOrientations=[[0, 0, 0, 1]] * 2,
-            linkParentIndices=[0, 0], linkJointTypes=[p.JOINT_PRISMATIC] * 2,
-            linkJointAxis=[[1, 0, 0], [-1, 0, 0]], physicsClientId=c)
-        for j in (0, 1):
-            p.changeDynamics(self.body, j, lateralFriction=1.2, physicsClientId=c)
-        self.tip_below_base = ph[2] + 2 * fh[2]  # base centre -> fingertips
-        self.cons = None
-
-    def set_opening(self, width: float, force: float | None = None):
-        """Command the jaw separation (inner faces), metres."""
-        half = max(width, 0.0) / 2
-        for j in (0, 1):
-            self.p.setJointMotorControl2(self.body, j, self.p.POSITION_CONTROL, targetPosition=half,
-                                         force=self.config.grip_force if force is None else force,
-                                         maxVelocity=0.2, physicsClientId=self.c)
-
-    def teleport(self, tip_pos, yaw: float, width: float):
-        """Put the gripper (fingertips at `tip_pos`, opened to `width`) without simulating the way there."""
-        p = self.p
-        orn = p.getQuaternionFromEuler([0, 0, yaw])
-        base = [tip_pos[0], tip_pos[1], tip_pos[2] + self.tip_below_base]
-        p.resetBasePositionAndOrientation(self.body, base, orn, physicsClientId=self.c)
-        for j in (0, 1):
-            p.resetJointState(self.body, j, width / 2, physicsClientId=self.c)
-        self.set_opening(width, force=50.0)
-        if self.cons is None:
-            self.cons = p.createConstraint(self.body, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0], base,
-                                           childFrameOrientation=orn, physicsClientId=self.c)
-        self.move_to(tip_pos, yaw)
-
-    def move_to(self, tip_pos, yaw: float):
-        base = [tip_pos[0], tip_pos[1], tip_pos[2] + self.tip_below_base]
-        self.p.changeConstraint(self.cons, base, self.p.getQuaternionFromEuler([0, 0, yaw]), maxForce=200,
-                                physicsClientId=self.c)
-
-    def tip(self) -> np.ndarray:
-        return self.world.position(self.body) - np.array([0, 0, self.tip_below_base])
-
-    def contacts(self, bodies) -> set:
-        """Bodies among `bodies` touching any gripper link now."""
-        return {b for b in bodies if self.p.getContactPoints(self.body, b, physicsClientId=self.c)}
-
-    def remove(self):
-        if self.cons is not None:
-            self.p.removeConstraint(self.cons, physicsClientId=self.c)
-        self.p.removeBody(self.body, physicsClientId=self.c)
+    `sim.Gripper` (as of this writing) passes its orientation positionally as the constraint's
+    parent frame and later as its child frame, which cancel: the gripper keeps yaw 0 whatever is
+    asked. Replacing the constraint here makes `move_to` hold the commanded yaw; it stays correct
+    once `sim` is fixed.
+    """
+    p = world.p
+    pos, _ = p.getBasePositionAndOrientation(g.body, physicsClientId=world.client)
+    p.removeConstraint(g.constraint, physicsClientId=world.client)
+    p.resetBasePositionAndOrientation(g.body, pos, g._quat, physicsClientId=world.client)
+    g.constraint = p.createConstraint(g.body, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0], pos,
+                                      childFrameOrientation=g._quat, physicsClientId=world.client)
 
 
 def execute_grasp(world: ClutterWorld, plan, target: int | None, config: GripperConfig = GripperConfig()) -> dict:
-    """Open to plan.init_width, descend, close to plan.final_width (None: fully), lift; watch contacts.
+    """Open to plan.init_width above the grasp, descend, close (to plan.final_width, or with the force
+    limit when it is None), lift; record every contact of the gripper with a non-target object during
+    the descent and the closing.
 
-    plan: `execution.GraspPlan` (world = robot frame); target: the body the grasp is meant for
-    (None when the grasp centre lies on no object, then every contact is a collision).
-    Returns dict(success, grasped [bodies lifted], collision, collided_with [bodies], tip_z).
+    plan: `execution.GraspPlan` (world = robot frame) or anything with position_robot, yaw,
+    init_width, final_width. target: the body the grasp is meant for (None when the grasp centre lies
+    on no object; then every contact with an object is a collision).
+    Returns dict(success, grasped [bodies lifted], collision, collided_with [bodies], grasp_z).
     """
+    from . import sim
+
     cfg = config
-    g = Gripper(world, cfg)
+    spec = sim.gripper_spec(cfg.kind)
     dt = world.config.time_step
-    x, y, z = plan.position_robot
-    tip_z = max(z - cfg.grip_depth, world.floor_z + cfg.clearance)
-    start = np.array([x, y, tip_z + cfg.approach_height])
+    x, y, z = (float(v) for v in plan.position_robot)
+    gz = max(z - cfg.grip_depth, world.floor_z + cfg.clearance + spec.pad_radius)
+    top = gz + cfg.approach_height
     others = [b for b in world.objects if b != target]
     collided: set = set()
-    g.teleport(start, plan.yaw, plan.init_width)
-    world.step(20)
+    g = sim.Gripper(world.client, spec, [x, y, top], float(plan.yaw), float(plan.init_width))
+    _hold_orientation(world, g)
+    world.step(10)
     n = max(1, int(math.ceil(cfg.approach_height / (cfg.speed * dt))))
     for k in range(1, n + 1):  # descent
-        g.move_to([x, y, start[2] - cfg.approach_height * k / n], plan.yaw)
+        g.move_to([x, y, top - cfg.approach_height * k / n])
         world.step(1)
-        collided |= g.contacts(others)
-    world.step(30)
-    collided |= g.contacts(others)
-    g.set_opening(0.0 if plan.final_width is None else plan.final_width)
-    for _ in range(90):  # closing
+        collided |= g.touching() & set(others)
+    if plan.final_width is None:
+        g.command_width(0.0, force=cfg.close_force, speed=cfg.close_speed)
+    else:
+        g.command_width(float(plan.final_width), speed=cfg.close_speed)
+    steps = int(math.ceil(float(plan.init_width) / 2 / cfg.close_speed / dt)) + cfg.settle_steps
+    for _ in range(steps):  # closing
         world.step(1)
-        collided |= g.contacts(others)
+        collided |= g.touching() & set(others)
     before = {b: world.position(b)[2] for b in world.objects}
     n = max(1, int(math.ceil(cfg.lift / (cfg.speed * dt))))
     for k in range(1, n + 1):
-        g.move_to([x, y, tip_z + cfg.lift * k / n], plan.yaw)
+        g.move_to([x, y, gz + cfg.lift * k / n])
         world.step(1)
     world.step(30)
-    lifted = [b for b in world.objects if world.position(b)[2] - before[b] > cfg.success_rise
-              and g.contacts([b])]
-    g.remove()
+    touching = g.touching()
+    lifted = [b for b in world.objects if world.position(b)[2] - before[b] > cfg.success_rise and b in touching]
+    p = world.p
+    p.removeConstraint(g.constraint, physicsClientId=world.client)
+    p.removeBody(g.body, physicsClientId=world.client)
     for b in lifted:
         world.remove(b)
     world.step(60)
     return {"success": bool(lifted), "grasped": lifted, "collision": bool(collided),
-            "collided_with": sorted(collided), "tip_z": float(tip_z)}
+            "collided_with": sorted(collided), "grasp_z": float(gz)}
 
 
 # --- trials ------------------------------------------------------------------------------------------
@@ -470,7 +427,9 @@ def run_scene(seed: int, detector, depth_prioritization: bool, n_objects: int = 
     from .safety import GRASP, SafetyStrategy
 
     strategy = SafetyStrategy(safety_config(world_config, depth_prioritization))
-    limits = execution.GripperLimits(min_width=0.0, max_width=0.085)
+    from . import sim
+
+    limits = execution.GripperLimits(min_width=0.0, max_width=sim.gripper_spec(gripper_config.kind).max_width)
     records, frames, failed = [], [], []
     with ClutterWorld(seed, n_objects, world_config) as w:
         n0 = len(w.objects)
