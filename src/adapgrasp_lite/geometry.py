@@ -61,10 +61,14 @@ _CORNER_U = np.array([-1.0, 1.0, 1.0, -1.0])
 _CORNER_V = np.array([-1.0, -1.0, 1.0, 1.0])
 
 
+def _local_corners(a: np.ndarray) -> np.ndarray:
+    """(N, 5) -> corners (N, 4) as complex u + iv in each rectangle's own frame, in order around it."""
+    return _CORNER_U * (a[:, 2:3] / 2) + 1j * (_CORNER_V * (a[:, 3:4] / 2))
+
+
 def _corners(a: np.ndarray) -> np.ndarray:
     """(N, 5) -> corners (N, 4) as complex x + iy, in order around each rectangle."""
-    local = _CORNER_U * (a[:, 2:3] / 2) + 1j * (_CORNER_V * (a[:, 3:4] / 2))
-    return (a[:, 0] + 1j * a[:, 1])[:, None] + local * np.exp(1j * a[:, 4])[:, None]
+    return (a[:, 0] + 1j * a[:, 1])[:, None] + _local_corners(a) * np.exp(1j * a[:, 4])[:, None]
 
 
 def _next(z: np.ndarray) -> np.ndarray:
@@ -116,8 +120,9 @@ def _clip_halfplane(z: np.ndarray, n: np.ndarray, s: np.ndarray):
     modified in place.
     """
     K = z.shape[1]
-    valid = np.arange(K)[None, :] < n[:, None]
-    todo = (valid & (s < 0)).any(axis=1)
+    # Padding repeats vertex 0 and empty rows hold zeros (s > 0 at the centre of B), so the
+    # rows with a vertex outside are those with a negative s anywhere.
+    todo = s.min(axis=1) < 0
     if not todo.any():
         return z, n
     if todo.all():
@@ -138,21 +143,22 @@ def _shoelace(z: np.ndarray) -> np.ndarray:
     return 0.5 * np.abs((np.conj(z) * _next(z)).imag.sum(axis=1))
 
 
-def _separated(a: np.ndarray, b: np.ndarray, z: np.ndarray) -> np.ndarray:
-    """Separating-axis test for P pairs of rectangles (P, 5); z: A's corners in B's frame.
+def _separated(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Separating-axis test for P pairs of rectangles a (P, 5), b (P, 5) -> bool (P,).
 
-    True where an axis of A or B separates them (exact for convex shapes), so the pair has
-    no overlap and need not be clipped.
+    True where one of the four side directions separates the pair (exact for rectangles), so
+    it has no overlap and need not be clipped. On an axis of A the pair is separated when the
+    centre offset projected on it exceeds A's half-extent plus B's projected half-extent.
     """
-    hwb, hhb = b[:, 2] / 2, b[:, 3] / 2
-    u, v = z.real, z.imag
-    sep = (u.min(1) > hwb) | (u.max(1) < -hwb) | (v.min(1) > hhb) | (v.max(1) < -hhb)
-    # A's axes: project the centre offset and B's half-extents onto them.
-    ca, sa = np.cos(a[:, 4]), np.sin(a[:, 4])
     dx, dy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
-    dc, ds = np.abs(np.cos(b[:, 4] - a[:, 4])), np.abs(np.sin(b[:, 4] - a[:, 4]))
-    sep |= np.abs(dx * ca + dy * sa) > a[:, 2] / 2 + hwb * dc + hhb * ds
-    sep |= np.abs(-dx * sa + dy * ca) > a[:, 3] / 2 + hwb * ds + hhb * dc
+    dc = np.abs(np.cos(b[:, 4] - a[:, 4]))
+    ds = np.abs(np.sin(b[:, 4] - a[:, 4]))
+    hwa, hha, hwb, hhb = a[:, 2] / 2, a[:, 3] / 2, b[:, 2] / 2, b[:, 3] / 2
+    sep = np.zeros(len(a), dtype=bool)
+    for r, hw, hh, ohw, ohh in ((a, hwa, hha, hwb, hhb), (b, hwb, hhb, hwa, hha)):
+        c, s = np.cos(r[:, 4]), np.sin(r[:, 4])
+        sep |= np.abs(dx * c + dy * s) > hw + ohw * dc + ohh * ds
+        sep |= np.abs(dy * c - dx * s) > hh + ohw * ds + ohh * dc
     return sep
 
 
@@ -162,10 +168,13 @@ def _pair_intersection(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     A is clipped in B's own frame, where B is the axis-aligned box |u| <= w/2, |v| <= h/2;
     coordinates relative to B's centre also keep the shoelace sums small and accurate.
     """
-    z = (_corners(a) - (b[:, 0] + 1j * b[:, 1])[:, None]) * np.exp(-1j * b[:, 4])[:, None]
     out = np.zeros(len(b))
-    live = ~_separated(a, b, z)
-    z, b = z[live], b[live]
+    live = ~_separated(a, b)
+    a, b = a[live], b[live]
+    # A's corners in B's frame: rotate A's centre offset by -theta_b and A's own corner offsets
+    # by theta_a - theta_b (no large absolute coordinates, so no cancellation).
+    offset = ((a[:, 0] - b[:, 0]) + 1j * (a[:, 1] - b[:, 1])) * np.exp(-1j * b[:, 4])
+    z = offset[:, None] + _local_corners(a) * np.exp(1j * (a[:, 4] - b[:, 4]))[:, None]
     hw, hh = (b[:, 2] / 2)[:, None], (b[:, 3] / 2)[:, None]
     n = np.full(len(b), 4)
     z, n = _clip_halfplane(z, n, hw - z.real)
