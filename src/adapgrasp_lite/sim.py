@@ -94,23 +94,32 @@ def part_shape(part: dict) -> tuple[int, dict, list, list]:
 
 
 def add_object(cid: int, obj: dict, static: bool = False) -> int:
-    """Create the body of one scene object (a dict as in a scene JSON: parts, pose, profile)."""
-    types, radii, halfs, lengths, poss, orns, colors = [], [], [], [], [], [], []
-    for part in obj["parts"]:
-        t, kw, pos, orn = part_shape(part)
-        types.append(t)
-        radii.append(kw.get("radius", 0.0))
-        halfs.append(kw.get("halfExtents", [0.0, 0.0, 0.0]))
-        lengths.append(kw.get("length", 0.0))
-        poss.append(pos)
-        orns.append(orn)
-        colors.append([*part["color"], 1.0])
-    col = p.createCollisionShapeArray(shapeTypes=types, radii=radii, halfExtents=halfs, lengths=lengths,
-                                      collisionFramePositions=poss, collisionFrameOrientations=orns,
-                                      physicsClientId=cid)
-    vis = p.createVisualShapeArray(shapeTypes=types, radii=radii, halfExtents=halfs, lengths=lengths,
-                                   rgbaColors=colors, visualFramePositions=poss,
-                                   visualFrameOrientations=orns, physicsClientId=cid)
+    """Create the body of one scene object (a dict as in a scene JSON: parts, pose, profile).
+
+    A part with `"collide": false` is drawn only, one with `"visual": false` collides only
+    (a grape bunch is drawn as berries and collides as its envelope).
+    """
+    def arrays(parts, with_color):
+        a = {"shapeTypes": [], "radii": [], "halfExtents": [], "lengths": [], "pos": [], "orn": [], "rgba": []}
+        for part in parts:
+            t, kw, pos, orn = part_shape(part)
+            a["shapeTypes"].append(t)
+            a["radii"].append(kw.get("radius", 0.0))
+            a["halfExtents"].append(kw.get("halfExtents", [0.0, 0.0, 0.0]))
+            a["lengths"].append(kw.get("length", 0.0))
+            a["pos"].append(pos)
+            a["orn"].append(orn)
+            a["rgba"].append([*part["color"], 1.0])
+        return a
+
+    c = arrays([pt for pt in obj["parts"] if pt.get("collide", True)], False)
+    v = arrays([pt for pt in obj["parts"] if pt.get("visual", True)], True)
+    col = p.createCollisionShapeArray(shapeTypes=c["shapeTypes"], radii=c["radii"], halfExtents=c["halfExtents"],
+                                      lengths=c["lengths"], collisionFramePositions=c["pos"],
+                                      collisionFrameOrientations=c["orn"], physicsClientId=cid)
+    vis = p.createVisualShapeArray(shapeTypes=v["shapeTypes"], radii=v["radii"], halfExtents=v["halfExtents"],
+                                   lengths=v["lengths"], rgbaColors=v["rgba"], visualFramePositions=v["pos"],
+                                   visualFrameOrientations=v["orn"], physicsClientId=cid)
     prof = obj["profile"]
     body = p.createMultiBody(0.0 if static else prof["mass"], col, vis, obj["position"], _yaw_quat(obj["yaw"]),
                              baseInertialFramePosition=prof["com"], physicsClientId=cid)
@@ -181,7 +190,9 @@ class GripperSpec:
 
     pad_stiffness: contact stiffness of the finger pads, N/m (series with the object's).
     pad_damping: contact damping of the pads, N s/m.
-    pad_size: pad extent across the opening axis (the grasp's h), m; pad_height: its z extent, m.
+    pad_radius: radius of the spherical contact pad at each fingertip, m (one contact point per
+    finger, so the contact force is exactly k_c times the pad's penetration);
+    pad_size: the jaw's extent across the opening axis (the grasp's h), m; pad_height: finger z extent, m.
     max_width: largest jaw opening, m; max_force: finger motor force limit, N;
     close_speed: finger speed while closing, m/s (each finger).
     """
@@ -189,6 +200,7 @@ class GripperSpec:
     pad_stiffness: float
     pad_damping: float
     pad_friction: float = 1.0
+    pad_radius: float = 0.004
     pad_size: float = 0.02
     pad_height: float = 0.03
     pad_thickness: float = 0.01
@@ -208,6 +220,7 @@ GRIPPERS = {
 HOLD_MARGIN = 2.5        # grip must carry margin * m * g through friction (lift acceleration, torques)
 DAMAGE_SAFETY = 2.0      # grip force stays below damage_force / DAMAGE_SAFETY
 FIRM_FORCE = 10.0        # the grip force aimed at on rigid objects, N
+MIN_FORCE = 1.0          # no grip lighter than this (a feather-light grip loses contact at the first jolt), N
 
 
 def gripper_spec(gripper) -> GripperSpec:
@@ -228,14 +241,14 @@ def grip_force_target(profile: dict, gripper="compliant") -> float:
 
     F_hold = HOLD_MARGIN m g / (2 mu): two friction contacts carry the weight with margin
     (mu = object friction x pad friction, as Bullet combines them). A rigid object is gripped
-    firmly, F = max(F_hold, FIRM_FORCE); a soft or fragile one just enough, F = F_hold (a careful
-    human squeezes a cake no more than it needs). Either way F <= F_max = damage_force / DAMAGE_SAFETY.
+    firmly, F = max(F_hold, FIRM_FORCE); a soft or fragile one just enough, F = max(F_hold, MIN_FORCE)
+    (a careful human squeezes a cake no more than it needs). Either way F <= F_max = damage_force / DAMAGE_SAFETY.
     """
     spec = gripper_spec(gripper)
     mu = profile["friction"] * spec.pad_friction
     f_hold = HOLD_MARGIN * profile["mass"] * GRAVITY / (2.0 * mu)
     f_max = profile["damage_force"] / DAMAGE_SAFETY
-    f = max(f_hold, FIRM_FORCE) if profile.get("kind", "rigid") == "rigid" else f_hold
+    f = max(f_hold, FIRM_FORCE) if profile.get("kind", "rigid") == "rigid" else max(f_hold, MIN_FORCE)
     return float(min(f_max, f))
 
 
@@ -264,19 +277,26 @@ class Gripper:
     def __init__(self, cid: int, spec: GripperSpec, position, yaw: float, width: float):
         self.cid, self.spec = cid, spec
         s = spec
-        palm_z = s.pad_height / 2 + 0.03 + self.PALM_HALF[2]
+        palm_z = s.pad_height + 0.01 + self.PALM_HALF[2]
         palm_col = p.createCollisionShape(p.GEOM_BOX, halfExtents=self.PALM_HALF, physicsClientId=cid)
         palm_vis = p.createVisualShape(p.GEOM_BOX, halfExtents=self.PALM_HALF, rgbaColor=[0.3, 0.3, 0.35, 1],
                                        physicsClientId=cid)
-        fh = [s.pad_size / 2, s.pad_thickness / 2, s.pad_height / 2 + 0.015]
+        # each finger: a spherical pad whose inner tip is at the joint position, and a finger
+        # plate behind it, drawn only (its inner face at the pad centre)
+        r = s.pad_radius
+        top = s.pad_height
+        plate_half = [s.pad_size / 2, s.pad_thickness / 2, (top + r) / 2]
+        plate_z = (top - r) / 2 + 0.001
         fcol, fvis = [], []
+        color = [0.9, 0.5, 0.1, 1] if spec.name == "compliant" else [0.5, 0.5, 0.55, 1]
         for side in (-1, 1):
-            off = [0, side * s.pad_thickness / 2, 0.015]
-            fcol.append(p.createCollisionShape(p.GEOM_BOX, halfExtents=fh, collisionFramePosition=off,
+            pos = [[0, side * r, 0], [0, side * (r + s.pad_thickness / 2), plate_z]]
+            # only the pad collides (a plain sphere: Bullet's sphere contacts report exact depths)
+            fcol.append(p.createCollisionShape(p.GEOM_SPHERE, radius=r, collisionFramePosition=pos[0],
                                                physicsClientId=cid))
-            fvis.append(p.createVisualShape(p.GEOM_BOX, halfExtents=fh, visualFramePosition=off,
-                                            rgbaColor=[0.9, 0.5, 0.1, 1] if spec.name == "compliant"
-                                            else [0.5, 0.5, 0.55, 1], physicsClientId=cid))
+            fvis.append(p.createVisualShapeArray(shapeTypes=[p.GEOM_SPHERE, p.GEOM_BOX], radii=[r, 0],
+                                                 halfExtents=[[0, 0, 0], plate_half], rgbaColors=[color, color],
+                                                 visualFramePositions=pos, physicsClientId=cid))
         q = float(np.clip(width / 2, 0.0, s.max_width / 2))
         self.body = p.createMultiBody(
             baseMass=0.5, baseCollisionShapeIndex=palm_col, baseVisualShapeIndex=palm_vis,
@@ -290,12 +310,14 @@ class Gripper:
         self._quat = _yaw_quat(yaw - math.pi / 2)  # body y axis onto the opening direction `yaw`
         for j in (0, 1):
             p.resetJointState(self.body, j, q, physicsClientId=cid)
-            p.changeDynamics(self.body, j, lateralFriction=s.pad_friction, spinningFriction=1.0,
+            # Bullet combines spinning friction as s_a mu_b + s_b mu_a: a pad with s = 0 leaves the
+            # object's own torsional friction (its contact patch) times the pad's mu
+            p.changeDynamics(self.body, j, lateralFriction=s.pad_friction, spinningFriction=0.0,
                              contactStiffness=s.pad_stiffness, contactDamping=s.pad_damping,
                              jointLowerLimit=0.0, jointUpperLimit=s.max_width / 2, physicsClientId=cid)
         self.constraint = p.createConstraint(self.body, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0],
-                                             self._palm_position(position, palm_z), self._quat,
-                                             physicsClientId=cid)
+                                             childFramePosition=self._palm_position(position, palm_z),
+                                             childFrameOrientation=self._quat, physicsClientId=cid)
         self.move_to(position, force=2000.0)
         self.command_width(2 * q)
 
@@ -307,7 +329,7 @@ class Gripper:
     def move_to(self, position, force: float = 2000.0) -> None:
         """Command the gripper frame origin to `position` (the constraint pulls the palm there)."""
         p.changeConstraint(self.constraint, self._palm_position(position, self.palm_z), self._quat,
-                           maxForce=force, physicsClientId=self.cid)
+                           maxForce=force, erp=0.9, physicsClientId=self.cid)
 
     def command_width(self, width: float, force: float | None = None, speed: float | None = None) -> None:
         """Drive both fingers toward jaw separation `width` (m) with at most `force` N each."""
@@ -377,6 +399,11 @@ ROTATION_LIMIT = 15.0     # degrees
 LIFT_HEIGHT = 0.10        # m
 
 
+def _smooth(u: float) -> float:
+    """Smooth-step 0 -> 1 (zero velocity at both ends): moves without jolts."""
+    return u * u * (3.0 - 2.0 * u)
+
+
 def _rotation_deg(q0, q1) -> float:
     """Angle (degrees) of the rotation taking orientation q0 to q1."""
     d = p.getDifferenceQuaternion(q0, q1)
@@ -393,7 +420,7 @@ def run_grasp_trial(scene, target: int, grasp_position, grasp_yaw: float, open_w
                     final_width: float | None = None, force_threshold: float | None = None,
                     gripper="compliant", seed: int = 0, position_noise: float = 0.0,
                     cid: int | None = None, approach_height: float = 0.06,
-                    steps: dict | None = None) -> TrialResult:
+                    steps: dict | None = None, trace: list | None = None) -> TrialResult:
     """One grasp: open to `open_width`, descend onto `grasp_position`, close, lift, hold.
 
     scene: a scene dict (`objects` as in the scene JSON) or a single object dict;
@@ -405,6 +432,8 @@ def run_grasp_trial(scene, target: int, grasp_position, grasp_yaw: float, open_w
     to it (the strategy without FGW). Exactly one of the two is given.
     Widths beyond the gripper's range are clipped and reported (`clipped`).
     seed and position_noise (m, std of a Gaussian on x, y) perturb the executed position.
+    trace: if a list, one dict per step of closing, lift and hold is appended (phase, time s,
+    finger forces N, jaw width m, object height m, number of finger contact points).
     """
     if (final_width is None) == (force_threshold is None):
         raise ValueError("give exactly one of final_width and force_threshold")
@@ -436,10 +465,10 @@ def run_grasp_trial(scene, target: int, grasp_position, grasp_yaw: float, open_w
         collisions = set()
         ignore = {world.table, body, g.body}
         for k in range(1, n["descend"] + 1):
-            g.move_to(start + (goal - start) * k / n["descend"])
+            g.move_to(start + (goal - start) * _smooth(k / n["descend"]))
             p.stepSimulation(physicsClientId=cid)
             collisions |= g.touching() - ignore
-        for _ in range(10):
+        for _ in range(n["settle"]):
             p.stepSimulation(physicsClientId=cid)
             collisions |= g.touching() - ignore
         if final_width is not None:
@@ -447,22 +476,36 @@ def run_grasp_trial(scene, target: int, grasp_position, grasp_yaw: float, open_w
         else:
             g.command_width(0.0, force=force_threshold)
         peak, forces = 0.0, []
+
+        def record(phase, f):
+            if trace is not None:
+                o = p.getBasePositionAndOrientation(body, physicsClientId=cid)[0]
+                pts = p.getContactPoints(g.body, body, physicsClientId=cid)
+                trace.append({"phase": phase, "t": len(trace) * TIME_STEP, "force": [f[0], f[1]],
+                              "width": g.width(), "object_z": o[2], "contacts": len(pts),
+                              "depth": [-c[8] for c in pts]})
+
         for _ in range(n["close"]):
             p.stepSimulation(physicsClientId=cid)
-            peak = max(peak, *g.finger_forces(body))
+            f = g.finger_forces(body)
+            peak = max(peak, *f)
+            record("close", f)
         width_closed = g.width()
         g_pos0, g_orn0 = g.pose()
         o_pos0, o_orn0 = p.getBasePositionAndOrientation(body, physicsClientId=cid)
         rel0 = _in_frame(o_pos0, o_orn0, g_pos0, g_orn0)
         for k in range(1, n["lift"] + 1):
-            g.move_to(goal + [0, 0, LIFT_HEIGHT * k / n["lift"]])
+            g.move_to(goal + [0, 0, LIFT_HEIGHT * _smooth(k / n["lift"])])
             p.stepSimulation(physicsClientId=cid)
-            peak = max(peak, *g.finger_forces(body))
+            f = g.finger_forces(body)
+            peak = max(peak, *f)
+            record("lift", f)
         for _ in range(n["hold"]):
             p.stepSimulation(physicsClientId=cid)
             f = g.finger_forces(body)
             peak = max(peak, *f)
             forces.append(0.5 * (f[0] + f[1]))
+            record("hold", f)
         g_pos1, g_orn1 = g.pose()
         o_pos1, o_orn1 = p.getBasePositionAndOrientation(body, physicsClientId=cid)
         rel1 = _in_frame(o_pos1, o_orn1, g_pos1, g_orn1)

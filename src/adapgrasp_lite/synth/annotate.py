@@ -60,9 +60,9 @@ def part_height(part: dict) -> float:
             "sphere": lambda: size[0], "capsule": lambda: size[1]}[shape]()
 
 
-def object_footprint(obj: dict) -> np.ndarray:
-    """All part footprint vertices of an object, (M, 2) object-frame xy."""
-    return np.concatenate([part_footprint(pt) for pt in obj["parts"]])
+def object_footprint(obj: dict, colliding_only: bool = False) -> np.ndarray:
+    """Footprint vertices of an object's parts (all, or those that collide), (M, 2) object-frame xy."""
+    return np.concatenate([part_footprint(pt) for pt in obj["parts"] if pt.get("collide", True) or not colliding_only])
 
 
 def _chord(poly: np.ndarray, x: float):
@@ -90,6 +90,8 @@ def cross_section(obj: dict, x: float, half_span: float, alpha: float = math.pi 
     R = np.array([[c, s], [-s, c]])
     lo, hi, z = np.inf, -np.inf, 0.0
     for part in obj["parts"]:
+        if not part.get("collide", True):
+            continue
         poly = part_footprint(part) @ R
         met = False
         for xs in np.linspace(x - half_span, x + half_span, samples):
@@ -124,7 +126,7 @@ def object_grasps(obj: dict, rng: np.random.Generator | None = None, gripper="co
     spec = sim.gripper_spec(gripper)
     prof = obj["profile"]
     half = spec.pad_size / 2
-    foot = object_footprint(obj)
+    foot = object_footprint(obj, colliding_only=True)
     x0, x1 = foot[:, 0].min(), foot[:, 0].max()
     com = prof["com"][0]
     rows = []
@@ -136,12 +138,15 @@ def object_grasps(obj: dict, rng: np.random.Generator | None = None, gripper="co
     else:
         a, b = x0 + half + 0.004, x1 - half - 0.004
         n = int(np.clip(round((b - a) / GRASP_SPACING) + 1, 3, MAX_PER_OBJECT))
-        cands = [(float(x), math.pi / 2) for x in np.linspace(a, b, n)]
+        xs = np.linspace(a, b, n)
+        if a <= com <= b:  # an annotator always marks the grasp at the centre of mass
+            xs[np.argmin(np.abs(xs - com))] = com
+        cands = [(float(x), math.pi / 2) for x in xs]
         reach = max(abs(a - com), abs(b - com), 1e-6)
     force = sim.grip_force_target(prof, spec)
     squeeze = sim.squeeze_for_force(force, prof, spec)
     for x, alpha in cands:
-        cs = cross_section(obj, x, half, alpha)
+        cs = cross_section(obj, x, 0.002, alpha, samples=3)  # the spherical pads touch near the centre line
         if cs is None:
             continue
         lo, hi, z = cs
@@ -150,7 +155,7 @@ def object_grasps(obj: dict, rng: np.random.Generator | None = None, gripper="co
         if open_w > spec.max_width or contact <= 0.002:
             continue
         fgw = max(contact - squeeze, 0.15 * contact)
-        z = max(z, spec.pad_height / 2 + 0.001)  # the pads must clear the table
+        z = max(z, spec.pad_radius + 0.001)  # the pads must clear the table
         # the grasp centre in the object frame: mid-way between the contacts along the opening axis
         mid = 0.5 * (lo + hi)
         rot = alpha - math.pi / 2

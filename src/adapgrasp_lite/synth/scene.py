@@ -38,11 +38,15 @@ def instantiate(cat_id: int, rng: np.random.Generator, position, yaw: float, key
     parts = []
     for pt in c["parts"]:
         col = np.clip(np.asarray(pt["color"]) + rng.uniform(-COLOR_JITTER, COLOR_JITTER, 3), 0, 1)
-        parts.append({"shape": pt["shape"], "size": [round(v * s, 6) for v in pt["size"]],
-                      "at": [round(v * s, 6) for v in pt["at"]], "yaw": pt["yaw"],
-                      "color": [round(float(v), 4) for v in col]})
-    vols = np.array([_volume(pt) for pt in parts])
-    zc = np.array([annotate.part_height(pt) / 2 for pt in parts])
+        part = {"shape": pt["shape"], "size": [round(v * s, 6) for v in pt["size"]],
+                "at": [round(v * s, 6) for v in pt["at"]], "yaw": pt["yaw"], "color": [round(float(v), 4) for v in col]}
+        for flag in ("collide", "visual"):
+            if flag in pt:
+                part[flag] = bool(pt[flag])
+        parts.append(part)
+    solid = [pt for pt in parts if pt.get("collide", True)]
+    vols = np.array([_volume(pt) for pt in solid])
+    zc = np.array([annotate.part_height(pt) / 2 for pt in solid])
     mass = float(rng.uniform(*c["mass"]))
     profile = {"mass": round(mass, 5), "com": [round(c["com_x"] * s, 6), 0.0, round(float(vols @ zc / vols.sum()), 6)],
                "friction": c["friction"], "spinning": c["spinning"], "stiffness": c["stiffness"],
