@@ -95,7 +95,7 @@ def test_run_trials_parallel_equals_serial():
     specs = [X.TrialSpec(model=X.ORACLE, categories=(c,), seed=c) for c in (0, 7)]
     serial = X.run_trials(specs, workers=1, progress=False)
     par = X.run_trials(specs, workers=2, progress=False)
-    strip = lambda r: {k: v for k, v in r.items() if k != "wall_s"}
+    strip = lambda r: {k: v for k, v in r.items() if k not in ("wall_s", "stage_s")}
     assert [strip(r) for r in serial] == [strip(r) for r in par]
 
 

@@ -93,6 +93,10 @@ def _detector(path: str):
 
     if path not in _DETECTORS:
         _DETECTORS[path] = evaluate.load_detector(path)
+        if _IN_WORKER:
+            import torch
+
+            torch.set_num_threads(1)
     return _DETECTORS[path]
 
 
@@ -254,8 +258,10 @@ def run_trial(spec: TrialSpec) -> dict:
     try:
         world = sim.build_scene(cid, scene)
         rgb, depth, inst = sim.render(world, K, cam_to_world)
+        t1 = time.perf_counter()
         pred = (oracle_prediction(scene, spec.seed) if spec.model == ORACLE
                 else trial_prediction(_detector(spec.model), rgb))
+        t2 = time.perf_counter()
         log: dict = {}
 
         def execute(plan):
@@ -293,12 +299,19 @@ def run_trial(spec: TrialSpec) -> dict:
     if spec.keep_frames:
         out["rgb"] = rgb
         out["prediction"] = {k: np.asarray(v) for k, v in pred.items()}
-    out["wall_s"] = time.perf_counter() - t0
+    t3 = time.perf_counter()
+    out["wall_s"] = t3 - t0
+    out["stage_s"] = {"scene_render": t1 - t0, "detect": t2 - t1, "execute": t3 - t2}
     return out
 def _init_worker():
-    import torch
+    """One torch thread per worker (the workers are the parallelism); no torch import if unused."""
+    global _IN_WORKER
+    _IN_WORKER = True
+    if "torch" in sys.modules:
+        sys.modules["torch"].set_num_threads(1)
 
-    torch.set_num_threads(1)
+
+_IN_WORKER = False
 
 
 def run_trials(specs, workers: int = 2, progress: bool = True, desc: str = "trials") -> list[dict]:
@@ -310,8 +323,10 @@ def run_trials(specs, workers: int = 2, progress: bool = True, desc: str = "tria
         raise ValueError(f"workers must be >= 1, got {workers}")
     if workers == 1 or len(specs) <= 1:
         return [run_trial(s) for s in tqdm(specs, desc=desc, disable=not progress)]
-    # spawn: a forked child of a process that already ran torch can deadlock in its thread pool.
-    ctx = mp.get_context("spawn")
+    # fork where available: a spawned worker re-imports torch (seconds on a loaded 2-core machine).
+    # PyTorch resets its intra-op thread pool in a forked child (pthread_atfork), as DataLoader
+    # workers rely on; the child runs one thread (`_init_worker`).
+    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
     with ctx.Pool(min(workers, len(specs)), initializer=_init_worker) as pool:
         it = pool.imap(run_trial, specs, chunksize=1)
         return list(tqdm(it, total=len(specs), desc=desc, disable=not progress))
