@@ -172,13 +172,12 @@ def test_jacquard_bad_input(tmp_path):
 # ---- folder scan and the CLI ------------------------------------------------------------------
 
 def test_scan_valid_folder():
-    problems, counts = datasets.scan_dataset(TINY)
-    assert problems == []
-    assert counts == {"images": 3, "objects": 6, "grasps": 7}
+    assert datasets.scan_dataset(TINY) == []
+    assert datasets._scan(TINY)[1] == {"images": 3, "objects": 6, "grasps": 7}
 
 
 def test_scan_reports_every_problem():
-    problems, _ = datasets.scan_dataset(BROKEN)
+    problems = datasets.scan_dataset(BROKEN)
     expected = [
         "train_img/notes.txt: unexpected file",
         "train_img/0001.png: no label train_label/0001.json",

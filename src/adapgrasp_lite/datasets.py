@@ -252,15 +252,20 @@ def _image_size(path: Path):
     return None if im is None else im.shape[:2]
 
 
-def scan_dataset(root) -> tuple[list[str], dict]:
-    """Check an AdapGraspDataset-layout folder; returns (problems, counts).
+def scan_dataset(root) -> list[str]:
+    """Check an AdapGraspDataset-layout folder; returns every problem, one line each.
 
     For every split present (`<split>_img/` and/or `<split>_label/` for train, val, test,
     unseen): each image readable and of the same size as the others, each label valid and
     paired with an image (and each image with a label), each grasp centre inside its image,
-    no other files in those folders. Each problem is one line `path: key[index]: what is
-    wrong`. counts = {images, objects, grasps} over the valid pairs.
+    no other files in those folders. A line reads `path: key[index]: what is wrong` (or
+    `path: what is wrong` for a whole file). An empty list means the folder is valid.
     """
+    return _scan(root)[0]
+
+
+def _scan(root) -> tuple[list[str], dict]:
+    """`scan_dataset` plus counts {images, objects, grasps} over the valid image/label pairs."""
     root = Path(root)
     problems: list[str] = []
     counts = {"images": 0, "objects": 0, "grasps": 0}
@@ -336,7 +341,7 @@ def check_main(args) -> int:
         print(f"adapgrasp data check: {root}: no such directory", file=sys.stderr)
         return 2
     try:
-        problems, counts = scan_dataset(root)
+        problems, counts = _scan(root)
     except OSError as e:
         print(f"adapgrasp data check: {e}", file=sys.stderr)
         return 2
@@ -361,7 +366,9 @@ class AdapGraspDataset(torch.utils.data.Dataset):
     With hflip=True an item is mirrored with probability 0.5, drawn from a generator seeded by
     (seed, epoch, index): the same epoch gives the same flips in any process. Call
     `set_epoch(e)` before each epoch (with persistent DataLoader workers, set it before the
-    workers start). Labels are read and checked when the dataset is built.
+    workers start). Items are the label files in sorted order; labels are read and checked
+    when the dataset is built (an image without a label, e.g. one whose generation was cut
+    short, is not an item; `scan_dataset` reports it).
     """
 
     def __init__(self, root, split: str, input_size=(480, 640), hflip: bool = False, seed: int = 0):
