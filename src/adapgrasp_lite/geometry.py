@@ -9,7 +9,13 @@ rectangle by the four half-planes of the other, followed by the shoelace formula
 on all candidate pairs at once in numpy. We write the clipping by hand because no library
 does it vectorised: shapely/GEOS is exact too but goes pair by pair in C with a general
 polygon algorithm (see `benchmarks/bench_iou.py` for the comparison; shapely serves as the
-test oracle). Pairs whose circumscribed circles are disjoint cannot overlap and are skipped.
+test oracle).
+
+Work is spent only where it is needed: pairs whose circumscribed circles are disjoint are
+skipped (a cheap N x M distance test, in blocks to bound memory), the remaining candidates go
+through an exact separating-axis test, and each of the four clipping steps touches only the
+polygons that have a vertex outside that half-plane (a rectangle inside the other needs no
+clipping at all; the smaller rectangle of a pair is the one clipped).
 
 `rasterized_iou` is the approximate per-pair pixel IoU of the GG-CNN lineage, kept for the
 benchmark and the book chapter that explains why we do not use it.
