@@ -174,3 +174,16 @@ def test_pr_curve_empty():
     assert len(c["thresholds"]) == 0
     c = metrics.pr_curve([pred([G(0, 0)], [0.5])], [arr()], thresholds=[0.4])
     assert c["precision"].tolist() == [0.0] and np.isnan(c["recall"][0])
+
+
+def test_torch_tensors_are_accepted():
+    import torch
+
+    preds, gts = scene()
+    as_torch = [{"grasps": torch.as_tensor(p["grasps"], dtype=torch.float32),
+                 "scores": torch.as_tensor(p["scores"]), "labels": torch.zeros(len(p["scores"]), dtype=torch.int64)}
+                for p in preds]
+    r, r_np = metrics.evaluate(as_torch, gts), metrics.evaluate(preds, gts)
+    for k in ("gp", "recall", "top1", "n_kept", "n_correct"):
+        assert r[k] == r_np[k]
+    assert r["fw_mae"] == pytest.approx(r_np["fw_mae"], rel=1e-5)
