@@ -25,8 +25,7 @@ def _batches(model_cfg, batch, steps, data):
     if data is not None:
         from adapgrasp_lite import datasets
 
-        ds = train.FlipAndTargets(datasets.AdapGraspDataset(data, "train", input_size=tuple(model_cfg["input_size"])),
-                                  seed=0)
+        ds = train.TrainTargets(train._dataset(data, "train", model_cfg["input_size"], hflip=True, seed=0))
         ds.set_epoch(0)
         loader = torch.utils.data.DataLoader(ds, batch_size=batch, shuffle=True, collate_fn=datasets.collate,
                                              generator=torch.Generator().manual_seed(0))

@@ -11,7 +11,6 @@ import os
 import socket
 import subprocess
 import sys
-import types
 from pathlib import Path
 
 import numpy as np
@@ -22,28 +21,9 @@ import tiny_detector
 from adapgrasp_lite import cli, evaluate, train
 
 
-def _stand_ins(monkeypatch):
-    """Until datasets/metrics land in the package, install test stand-ins (never shadows them)."""
-    import importlib
-
-    try:
-        importlib.import_module("adapgrasp_lite.datasets")
-    except ImportError:
-        m = types.ModuleType("adapgrasp_lite.datasets")
-        m.AdapGraspDataset, m.collate = tiny_detector.StandInDataset, tiny_detector.stand_in_collate
-        monkeypatch.setitem(sys.modules, "adapgrasp_lite.datasets", m)
-    try:
-        importlib.import_module("adapgrasp_lite.metrics")
-    except ImportError:
-        m = types.ModuleType("adapgrasp_lite.metrics")
-        m.evaluate, m.pr_curve = tiny_detector.stand_in_evaluate, tiny_detector.stand_in_pr_curve
-        monkeypatch.setitem(sys.modules, "adapgrasp_lite.metrics", m)
-
-
 @pytest.fixture
 def tiny(monkeypatch, tmp_path):
     """Registers the tiny detector as model "tiny" and returns a tiny dataset folder."""
-    _stand_ins(monkeypatch)
     monkeypatch.setitem(train.DETECTORS, "tiny", tiny_detector.build)
     return tiny_detector.write_dataset(tmp_path / "data")
 
@@ -83,43 +63,33 @@ def test_baseline_schedule_reads_its_config():
 
 # --- flips and target edits -------------------------------------------------------------------
 
-class _ListDataset(torch.utils.data.Dataset):
-    def __init__(self, n):
-        self.n = n
+def test_training_flips_mirror_images_and_grasps_per_epoch(tiny):
+    from adapgrasp_lite import datasets
 
-    def __len__(self):
-        return self.n
-
-    def __getitem__(self, i):
-        img = torch.arange(2 * 3 * 4, dtype=torch.float32).view(3, 2, 4) + i
-        g = torch.tensor([[10.0, 20.0, 30.0, 8.0, 0.3, 12.0, 0.875]])
-        return img, {"grasps": g, "labels": torch.zeros(1, dtype=torch.int64),
-                     "orig_size": torch.tensor([48, 64]), "image_id": str(i)}
-
-
-def test_flips_mirror_image_and_grasps_and_depend_only_on_epoch():
-    ds = train.FlipAndTargets(_ListDataset(64), seed=3)
+    plain = datasets.AdapGraspDataset(tiny, "train", input_size=(32, 48))
+    ds = train.TrainTargets(train._dataset(tiny, "train", (32, 48), hflip=True, seed=0))
+    flips = []
+    for epoch in (0, 1, 0):
+        ds.set_epoch(epoch)
+        flips.append([ds.base.flipped(i) for i in range(len(ds))])
+    assert flips[0] == flips[2] and flips[0] != flips[1]     # drawn per epoch, from the epoch only
     ds.set_epoch(0)
-    f0 = ds.flips.clone()
-    assert 10 < int(f0.sum()) < 54            # about half
-    ds.set_epoch(1)
-    assert not torch.equal(f0, ds.flips)      # a new draw per epoch
-    ds.set_epoch(0)
-    assert torch.equal(f0, ds.flips)          # ... that depends on the epoch only
-    i = int(torch.nonzero(f0)[0])
+    i = flips[0].index(True)
     img, t = ds[i]
-    base_img, _ = _ListDataset(64)[i]
-    assert torch.equal(img, base_img.flip(-1))
-    # x -> W0 - x with W0 = 64, theta -> -theta; the rest unchanged
-    np.testing.assert_allclose(t["grasps"][0].numpy(), [54.0, 20.0, 30.0, 8.0, -0.3, 12.0, 0.875], rtol=1e-6)
-    j = int(torch.nonzero(~f0)[0])
-    np.testing.assert_allclose(ds[j][1]["grasps"][0].numpy(), [10.0, 20.0, 30.0, 8.0, 0.3, 12.0, 0.875], rtol=1e-6)
+    img0, t0 = plain[i]
+    assert torch.allclose(img, img0.flip(-1), atol=1 / 255 + 1e-6)
+    g, g0 = t["grasps"].numpy(), t0["grasps"].numpy()
+    np.testing.assert_allclose(g[:, 0], 64 - g0[:, 0], rtol=1e-6)      # x -> W0 - x (W0 = 64)
+    np.testing.assert_allclose(np.abs(g[:, 4]), np.abs(g0[:, 4]), rtol=1e-6)
+    np.testing.assert_allclose(g[:, [1, 2, 3, 5, 6]], g0[:, [1, 2, 3, 5, 6]], rtol=1e-6)
 
 
-def test_without_fgw_gaw_targets_get_fgw_w_and_uniform_gaw():
-    ds = train.FlipAndTargets(_ListDataset(4), seed=0, hflip=False, fgw_gaw=False)
-    g = ds[0][1]["grasps"][0].numpy()
-    assert g[5] == g[2] == 30.0 and g[6] == 0.5
+def test_without_fgw_gaw_targets_get_fgw_w_and_uniform_gaw(tiny):
+    ds = train.TrainTargets(train._dataset(tiny, "train", (32, 48)), fgw_gaw=False)
+    g = ds[0][1]["grasps"].numpy()
+    assert len(g) and np.array_equal(g[:, 5], g[:, 2]) and np.all(g[:, 6] == 0.5)
+    orig = train._dataset(tiny, "train", (32, 48))[0][1]["grasps"].numpy()
+    assert not np.array_equal(orig[:, 5], orig[:, 2])          # the fixture's FGW differs from w
 
 
 # --- the loop ---------------------------------------------------------------------------------
@@ -359,20 +329,12 @@ def _ddp_script(data, out, weights_dir) -> str:
     """A torchrun script: train the tiny detector 2 epochs, then each process saves its weights."""
     tests = str(Path(__file__).parent)
     return "\n".join([
-        "import importlib, sys, types, torch",
+        "import sys, torch",
         f"sys.path.insert(0, {tests!r})",
         "import tiny_detector",
         "from adapgrasp_lite import train",
         "built = []",
         "train.DETECTORS['tiny'] = lambda cfg: built.append(tiny_detector.build(cfg)) or built[-1]",
-        "for name, attrs in [('datasets', dict(AdapGraspDataset=tiny_detector.StandInDataset,"
-        " collate=tiny_detector.stand_in_collate)), ('metrics', dict(evaluate=tiny_detector.stand_in_evaluate,"
-        " pr_curve=tiny_detector.stand_in_pr_curve))]:",
-        "    try:",
-        "        importlib.import_module('adapgrasp_lite.' + name)",
-        "    except ImportError:",
-        "        m = types.ModuleType('adapgrasp_lite.' + name); m.__dict__.update(attrs)",
-        "        sys.modules['adapgrasp_lite.' + name] = m",
         f"train.train('tiny', {str(data)!r}, {str(out)!r}, epochs=2, seed=0, progress=False)",
         "rank = torch.distributed.get_rank()",
         "params = {n: p.detach().clone() for n, p in built[-1].named_parameters()}",

@@ -23,6 +23,9 @@ from .train import CheckpointError, detector_from_checkpoint, load_checkpoint
 METRIC_KEYS = ("gp", "recall", "fw_mae", "fw_mre", "top1")
 METRIC_NAMES = {"gp": "GP (%)", "recall": "recall (%)", "fw_mae": "FW-MAE (px)", "fw_mre": "FW-MRE (%)",
                 "top1": "top-1 (%)"}
+# `metrics` returns fractions for these; they are printed in percent
+PERCENT = ("gp", "recall", "fw_mre", "top1")
+PR_THRESHOLDS = np.round(np.linspace(0.0, 1.0, 101), 2)
 
 
 def load_detector(checkpoint):
@@ -73,7 +76,8 @@ def evaluate(detector, data=None, split: str = "test", threshold: float = 0.5, b
              dataset=None, pr_curve: bool = True) -> dict:
     """GP, recall, FW-MAE, FW-MRE and top-1 of `detector` on a split (`metrics.evaluate`).
 
-    Returns the metrics dict of `metrics.evaluate` at `threshold` plus `images`, `split`,
+    Returns the metrics dict of `metrics.evaluate` at `threshold` (gp, recall, fw_mre, top1 as
+    fractions, fw_mae in original pixels, None where a ratio has nothing to count) plus `images`, `split`,
     `threshold`, `inference_images_per_s` and, with `pr_curve`, `pr_curve` (lists of thresholds,
     precision, recall from `metrics.pr_curve`).
     """
@@ -86,15 +90,29 @@ def evaluate(detector, data=None, split: str = "test", threshold: float = 0.5, b
     res.update(split=split, threshold=threshold, images=len(gts),
                inference_images_per_s=round(len(gts) / dt, 2) if dt > 0 else None)
     if pr_curve:
-        pr = metrics.pr_curve(preds, gts)
-        res["pr_curve"] = {k: np.asarray(v).tolist() for k, v in dict(pr).items()}
-    return {k: (float(v) if isinstance(v, (np.floating, np.integer)) else v) for k, v in res.items()}
+        pr = metrics.pr_curve(preds, gts, thresholds=PR_THRESHOLDS)
+        res["pr_curve"] = {k: [_plain(x) for x in np.asarray(v).tolist()] for k, v in dict(pr).items()}
+    return {k: _plain(v) for k, v in res.items()}
+
+
+def _plain(v):
+    """numpy scalars -> Python numbers; nan (a ratio with nothing to count) -> None, valid JSON."""
+    if isinstance(v, (np.integer,)):
+        return int(v)
+    if isinstance(v, (float, np.floating)):
+        return None if not np.isfinite(v) else float(v)
+    return v
 
 
 def format_metrics(res: dict) -> str:
     """One line per metric, as `adapgrasp evaluate` prints them."""
-    lines = [f"{METRIC_NAMES[k]:<12} {res[k]:8.2f}" if res.get(k) is not None else f"{METRIC_NAMES[k]:<12}      n/a"
-             for k in METRIC_KEYS if k in res]
+    lines = []
+    for k in METRIC_KEYS:
+        v = res.get(k)
+        if v is None:
+            lines.append(f"{METRIC_NAMES[k]:<12}      n/a")
+        else:
+            lines.append(f"{METRIC_NAMES[k]:<12} {v * (100 if k in PERCENT else 1):8.2f}")
     return "\n".join(lines)
 
 

@@ -11,8 +11,9 @@ validation metrics of `evaluate.evaluate`), an atomic `RUN/checkpoint.pt` after 
 model-only snapshots `RUN/checkpoint_epochNN.pt` at 20/40/60/80/100% of the epochs (the Table III
 ablation). Checkpoints hold tensors and plain data only and load with `weights_only=True`.
 
-Determinism: the data order (DistributedSampler, seeded by seed and epoch), the flips and every
-RNG used inside an epoch are seeded from (seed, epoch, rank), so a run resumed from the
+Determinism: the data order (DistributedSampler, seeded by seed and epoch), the flips (the
+dataset's, seeded by seed, epoch and index) and every RNG used inside an epoch are seeded from
+(seed, epoch, rank), so a run resumed from the
 checkpoint of epoch k ends bit-identical to an uninterrupted one.
 """
 from __future__ import annotations
@@ -298,46 +299,38 @@ def _jsonable(obj):
 # Data
 # --------------------------------------------------------------------------------------------
 
-class FlipAndTargets(torch.utils.data.Dataset):
-    """Wraps an AdapGraspDataset (built without flips): per-epoch horizontal flips and target edits.
+class TrainTargets(torch.utils.data.Dataset):
+    """The training view of an AdapGraspDataset: its seeded flips, and the Table V target edit.
 
-    The flips are drawn here, one per image index from a generator seeded by (seed, epoch), so
-    that they depend on nothing but the epoch (exact resume, the same flips in every process).
-    With `fgw_gaw=False` the targets get FGW = w and a uniform GAW (the Table V baseline).
+    With `fgw_gaw=False` every target gets FGW = w and the uniform GAW 0.5, so that the model
+    learns rectangles only (AdapGrasp Table V, "without FGW & GAW"). `set_epoch` is passed on to
+    the dataset, whose flips are drawn from (seed, epoch, index): the same in every process and
+    after a resume.
     """
 
-    def __init__(self, base, seed: int, hflip: bool = True, fgw_gaw: bool = True):
-        self.base, self.seed, self.hflip, self.fgw_gaw = base, seed, hflip, fgw_gaw
-        self.flips = torch.zeros(len(base), dtype=torch.bool)
+    def __init__(self, base, fgw_gaw: bool = True):
+        self.base, self.fgw_gaw = base, fgw_gaw
 
     def set_epoch(self, epoch: int) -> None:
-        if self.hflip:
-            g = torch.Generator().manual_seed(int(np.random.SeedSequence([self.seed, epoch, 7]).generate_state(1)[0]))
-            self.flips = torch.rand(len(self.base), generator=g) < 0.5
+        self.base.set_epoch(epoch)
 
     def __len__(self):
         return len(self.base)
 
     def __getitem__(self, i):
         image, target = self.base[i]
-        target = dict(target)
-        g = target["grasps"].numpy().astype(np.float64)
-        if bool(self.flips[i]):
-            image = torch.flip(image, dims=[-1])
-            w0 = float(target["orig_size"][1])
-            g = grasp.hflip(g, w0) if len(g) else g
-        if not self.fgw_gaw and len(g):
-            g = g.copy()
-            g[:, grasp.FGW] = g[:, grasp.W]
-            g[:, grasp.GAW] = UNIFORM_GAW
-        target["grasps"] = torch.as_tensor(g, dtype=torch.float32).reshape(-1, 7)
-        return image, target
+        if self.fgw_gaw or len(target["grasps"]) == 0:
+            return image, target
+        g = target["grasps"].clone()
+        g[:, grasp.FGW] = g[:, grasp.W]
+        g[:, grasp.GAW] = UNIFORM_GAW
+        return image, {**target, "grasps": g}
 
 
-def _dataset(data, split: str, input_size):
+def _dataset(data, split: str, input_size, hflip: bool = False, seed: int = 0):
     from . import datasets
 
-    return datasets.AdapGraspDataset(data, split, input_size=tuple(input_size), hflip=False)
+    return datasets.AdapGraspDataset(data, split, input_size=tuple(input_size), hflip=hflip, seed=seed)
 
 
 def _to_device(targets, device):
@@ -475,10 +468,10 @@ def train(model: str = "adapgrasp", data=None, out=None, config="cpu", profile: 
         _set_rng_state(ck["rng"])
 
     input_size = tuple(cfg.get("input_size", detector.config["input_size"]))
-    base = _dataset(data, "train", input_size)
+    base = _dataset(data, "train", input_size, hflip=True, seed=seed)
     if len(base) == 0:
         raise ValueError(f"{data}: the train split holds no images")
-    train_set = FlipAndTargets(base, seed=seed, hflip=True, fgw_gaw=fgw_gaw)
+    train_set = TrainTargets(base, fgw_gaw=fgw_gaw)
     from . import datasets
 
     sampler = torch.utils.data.DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True,
