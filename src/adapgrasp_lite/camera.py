@@ -54,11 +54,12 @@ def intrinsics_from_projection(projection, width: int, height: int) -> np.ndarra
 
 
 def look_at(eye, target, up) -> np.ndarray:
-    """cam_to_world (4, 4) of a camera at `eye` looking at `target`; image rows run along -up."""
+    """cam_to_world (4, 4) of a camera at `eye` looking at `target`; `up` points up in the image
+    (rows run along -up), as in `pybullet.computeViewMatrix(eye, target, up)`."""
     eye, target, up = (np.asarray(a, dtype=np.float64) for a in (eye, target, up))
     z = target - eye
     z /= np.linalg.norm(z)
-    x = np.cross(z, -up)
+    x = np.cross(z, up)  # OpenCV: y (down) = -up, x = y cross z = z cross up
     n = np.linalg.norm(x)
     if n < 1e-9:
         raise ValueError("look_at: `up` is parallel to the viewing direction")
