@@ -7,8 +7,8 @@
 - `stats`: counts and the Fig. 2f-h distributions (`stats`, `stats_main`).
 """
 from .catalogue import CATALOGUE, CATEGORY_NAMES, GROUPS, SEEN_IDS, UNSEEN_IDS, category
-from .generator import generate, generate_main, label_dict, make_image, plan, split_sizes
+from .generator import generate, generate_main, label_arrays, make_image, plan, split_sizes
 from .stats import stats, stats_main
 
 __all__ = ["CATALOGUE", "CATEGORY_NAMES", "GROUPS", "SEEN_IDS", "UNSEEN_IDS", "category", "generate",
-           "generate_main", "label_dict", "make_image", "plan", "split_sizes", "stats", "stats_main"]
+           "generate_main", "label_arrays", "make_image", "plan", "split_sizes", "stats", "stats_main"]

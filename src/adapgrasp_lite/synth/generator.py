@@ -69,18 +69,16 @@ def is_complete(root, split: str, index: int) -> bool:
     return all(f.exists() for f in paths(root, split, index).values())
 
 
-def label_dict(scene: dict) -> dict:
-    """The official label of a scene: key -> [[x, y, width_i, width_e, height, angle_deg, rank], ...]."""
-    out = {}
+def label_arrays(scene: dict):
+    """The label of a scene as (grasps (K, 7), category ids (K,), instances (K,)): instance 1 for a key "<id>a"."""
+    g, lab, inst = [], [], []
     for obj in scene["objects"]:
-        g = np.asarray(obj["grasps_px"], dtype=np.float64).reshape(-1, 7)
-        if len(g) == 0:
-            continue
-        rank = G.gaw_to_rank(g[:, G.GAW])
-        out[obj["key"]] = [[round(float(r[G.X]), 2), round(float(r[G.Y]), 2), round(float(r[G.W]), 2),
-                            round(float(min(r[G.FGW], r[G.W])), 2), round(float(r[G.H]), 2),
-                            round(float(np.degrees(r[G.THETA])), 2), int(k)] for r, k in zip(g, rank)]
-    return out
+        rows = np.asarray(obj["grasps_px"], dtype=np.float64).reshape(-1, 7)
+        g.append(rows)
+        lab += [obj["category"]] * len(rows)
+        inst += [1 if obj["key"].endswith("a") else 0] * len(rows)
+    grasps = np.concatenate(g) if g else G.empty()
+    return grasps, np.asarray(lab, dtype=np.int64), np.asarray(inst, dtype=np.int64)
 
 
 def make_image(seed: int, index: int, split: str, cid: int) -> dict:
@@ -98,17 +96,19 @@ def make_image(seed: int, index: int, split: str, cid: int) -> dict:
         raise RuntimeError(f"PNG encoding failed for image {index}")
     buf = io.BytesIO()
     np.save(buf, depth.astype(np.float32))
-    label = label_dict(scene)
     return {"img": png.tobytes(), "depth": buf.getvalue(), "mask": mpng.tobytes(),
             "scene": (json.dumps(scene, indent=1, sort_keys=True) + "\n").encode(),
-            "label": (json.dumps(label, sort_keys=True) + "\n").encode()}
+            "label": label_arrays(scene)}
 
 
 def write_image(root, split: str, index: int, files: dict) -> None:
-    """Write the files of one image atomically, the label last."""
+    """Write the files of one image, each atomically, the label last (`datasets.save_adapgrasp_label`)."""
+    from ..datasets import save_adapgrasp_label
+
     ps = paths(root, split, index)
-    for k in KINDS:
+    for k in KINDS[:-1]:
         fileio.write_bytes(ps[k], files[k])
+    save_adapgrasp_label(ps["label"], *files["label"])
 
 
 # --- worker processes --------------------------------------------------------------------------
@@ -200,4 +200,4 @@ def generate_main(args) -> int:
     return 0
 
 
-__all__ = ["generate", "generate_main", "label_dict", "make_image", "plan", "split_sizes", "CATEGORY_NAMES"]
+__all__ = ["generate", "generate_main", "label_arrays", "make_image", "plan", "split_sizes", "CATEGORY_NAMES"]
