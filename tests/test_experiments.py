@@ -51,7 +51,7 @@ def test_grasp_point_moves_along_the_camera_ray():
     np.testing.assert_allclose(pos, [0.1 * t, 0.0, z], atol=1e-12)
     assert scale == pytest.approx(t)
     # a thin object: the pads stop above the table
-    assert X.grasp_height(0.005) == pytest.approx(sim.gripper_spec("compliant").pad_height / 2 + X.PAD_CLEARANCE)
+    assert X.grasp_height(0.005) == pytest.approx(sim.gripper_spec("compliant").pad_radius + X.PAD_CLEARANCE)
 
 
 def test_target_under_uses_the_mask_then_the_nearest_object():

@@ -49,7 +49,7 @@ FIG6_OBJECTS = ("eggplant", "banana", "screwdriver", "spoon")
 
 DEFAULT_THRESHOLD = 0.3      # detector score that makes a prediction a candidate (see `trial_prediction`)
 MAX_GRIP_DEPTH = 0.03        # m, pads at most this far below the seen top surface (see `grasp_height`)
-PAD_CLEARANCE = 0.002        # m, pad bottoms stay this far above the table
+PAD_CLEARANCE = 0.001        # m, the spherical pads stay this far above the table (as `synth.annotate`)
 EXECUTION_NOISE = 0.002      # m, std of the executed position's x, y error (hand-eye calibration)
 
 
@@ -156,13 +156,13 @@ def grasp_height(top_z: float, gripper="compliant") -> float:
 
     The depth camera sees the object's top; the table plane (z = 0 in the robot frame) is known.
     The pads go down to the middle of the object's height, at most MAX_GRIP_DEPTH below its top,
-    and never below PAD_CLEARANCE above the table.
+    and the spherical pads (radius `pad_radius`) never come closer than PAD_CLEARANCE to the table.
     """
     from . import sim
 
     spec = sim.gripper_spec(gripper)
     z = top_z - min(top_z / 2.0, MAX_GRIP_DEPTH)
-    return float(max(z, spec.pad_height / 2.0 + PAD_CLEARANCE))
+    return float(max(z, spec.pad_radius + PAD_CLEARANCE))
 
 
 def grasp_point(plan, cam_to_world, gripper="compliant"):
