@@ -128,7 +128,9 @@ def main(argv=None) -> int:
         return 2
 
     started = time.time()
+    load_before = os.getloadavg()[0]
     r = run(args.pairs, args.raster_pairs, args.repeats, args.seed)
+    r["machine"]["load_average_1min"] = [round(load_before, 2), round(os.getloadavg()[0], 2)]
     n = r["n_pairs"]
     print(f"{args.pairs} x {args.pairs} = {n:,} pairs in a {IMAGE_W}x{IMAGE_H} image; "
           f"{100 * r['fraction_candidates']:.1f}% pass the circle pre-filter, "
@@ -139,6 +141,8 @@ def main(argv=None) -> int:
     print(f"rasterised per pair (cv2):       {r['time_rasterized_extrapolated_s'] * 1e3:10.1f} ms  "
           f"EXTRAPOLATED from {r['rasterized_subset_pairs']} pairs timed in "
           f"{r['time_rasterized_subset_s']:.2f} s  -> rotated_iou is {r['speedup_vs_rasterized']:.0f}x faster")
+    print(f"machine: {os.cpu_count()} CPUs, 1-minute load average {r['machine']['load_average_1min'][0]} "
+          f"before, {r['machine']['load_average_1min'][1]} after (ratios are measured in the same run)")
     print(f"max |rotated_iou - shapely| = {r['max_abs_error_vs_shapely']:.2e}; rasterised IoU error "
           f"mean {r['rasterized_mean_abs_error']:.4f}, max {r['rasterized_max_abs_error']:.4f}")
     r["provenance"] = artifacts.provenance(
