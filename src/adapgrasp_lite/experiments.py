@@ -70,6 +70,7 @@ class TrialSpec:
     keep_frames  also return the rendered RGB and the detection (for figures)
     label        free text, carried into the result (the experiment's cell)
     scene        "single" | "multi" (seen categories) | "multi-unseen" (the unseen split's categories)
+    trace        also return the per-step finger forces, jaw width and object height of the grasp
     """
 
     model: str
@@ -82,6 +83,7 @@ class TrialSpec:
     keep_frames: bool = False
     label: str = ""
     scene: str = "single"
+    trace: bool = False
 
 
 _DETECTORS: dict = {}
@@ -273,9 +275,13 @@ def run_trial(spec: TrialSpec) -> dict:
             open_w = min(plan.init_width * scale, lim.max_width)
             kw = ({"final_width": min(plan.final_width * scale, open_w)} if plan.final_width is not None
                   else {"force_threshold": force_threshold()})
-            r = sim.run_grasp_trial(scene, target, pos, plan.yaw, open_w, gripper=spec.gripper,
-                                    seed=spec.seed, position_noise=EXECUTION_NOISE, cid=cid, **kw).to_dict()
+            trace = [] if spec.trace else None
+            r = sim.run_grasp_trial(scene, target, pos, plan.yaw, open_w, gripper=spec.gripper, seed=spec.seed,
+                                    position_noise=EXECUTION_NOISE, cid=cid, trace=trace, **kw).to_dict()
             log["target"] = target
+            if trace is not None:
+                log["trace"] = [{"phase": t["phase"], "t": round(t["t"], 4), "force": [round(f, 3) for f in t["force"]],
+                                 "width": round(t["width"], 5), "object_z": round(t["object_z"], 5)} for t in trace]
             return {"success": r["outcome"] == "success", **r}
 
         # robot frame = world frame (the floating gripper's base), so T_c^r = cam_to_world
@@ -295,6 +301,8 @@ def run_trial(spec: TrialSpec) -> dict:
         oc = dict(last.outcome)
         out.update(outcome=oc.pop("outcome"), plan=last.plan.as_dict(), sim=oc)
         t = log.get("target", -1)
+        if "trace" in log:
+            out["trace"] = log["trace"]
         out["target_category"] = int(scene["objects"][t]["category"]) if t >= 0 else -1
     if spec.keep_frames:
         out["rgb"] = rgb
@@ -417,12 +425,6 @@ def _seed(base: int, cell: int, i: int) -> int:
     return int(base + 1000 * cell + i)
 
 
-def default_models(profile: str) -> dict:
-    """The profile's two checkpoints (trained if missing): with FGW & GAW and without them."""
-    return {"with": str(artifacts.ensure_checkpoint("adapgrasp", profile)),
-            "without": str(artifacts.ensure_checkpoint("adapgrasp", profile, tag="-nofgwgaw", fgw_gaw=False))}
-
-
 def table5(models: dict, trials: int, workers: int = 2, seed: int = 0, categories=None,
            progress: bool = True) -> dict:
     """AdapGrasp Table V: each category x `trials`, the model with FGW & GAW vs the one without.
@@ -478,7 +480,7 @@ def fig5(model: str, trials: int = 1, workers: int = 2, seed: int = 0, progress:
             "compliant, no FGW": dict(gripper="compliant", use_fgw=False),
             "compliant, FGW": dict(gripper="compliant", use_fgw=True)}
     specs = [TrialSpec(model=model, categories=(synth.category(name)["id"],), seed=_seed(seed, 300 + j, i),
-                       label=f"{name}|{col}", keep_frames=(i == 0 and col == "compliant, FGW"), **kw)
+                       label=f"{name}|{col}", keep_frames=(i == 0), trace=(i == 0), **kw)
              for j, name in enumerate(FIG5_OBJECTS) for col, kw in cols.items() for i in range(trials)]
     res = run_trials(specs, workers, progress, desc="fig5")
     return {"columns": list(cols), "objects": list(FIG5_OBJECTS), "trials": res}
@@ -552,66 +554,80 @@ def figure_markdown(f: dict) -> str:
 # --------------------------------------------------------------------------------------------
 # CLI entries
 # --------------------------------------------------------------------------------------------
-def _setup(args, need_two: bool):
-    prof = profiles.get(args.profile)
-    trials = args.trials if args.trials is not None else prof.sim_trials
-    if args.model == ORACLE:
-        models = {"with": ORACLE, "without": ORACLE}
-    elif args.model is not None:
-        models = {"with": args.model, "without": getattr(args, "baseline", None)}
-        if need_two and models["without"] is None:
-            models["without"] = default_models(args.profile)["without"]
+def default_trials(name: str, profile: str) -> int:
+    """Trials per cell for an experiment in a profile: Table V the profile's `sim_trials` per
+    category, Table IV 10 x that per row (100 at 10, as the paper), Figs. 5 and 6 half of it."""
+    n = profiles.get(profile).sim_trials
+    return {"table5": n, "table4": 10 * n, "fig5": max(1, n // 2), "fig6": max(1, n // 2)}[name]
+
+
+def resolve_models(profile: str, model: str | None = None, need_without: bool = True) -> dict:
+    """{"with": ckpt, "without": ckpt or None}: `model` (or the profile's checkpoint) and the
+    profile's model trained without FGW & GAW; ORACLE for both when model is ORACLE."""
+    if model == ORACLE:
+        return {"with": ORACLE, "without": ORACLE}
+    if model is None:
+        with_ = str(artifacts.ensure_checkpoint("adapgrasp", profile))
     else:
-        models = default_models(args.profile) if need_two else {"with": str(artifacts.ensure_checkpoint(
-            "adapgrasp", args.profile))}
-    return prof, trials, models
+        with_ = str(model)
+    without = None
+    if need_without:
+        without = str(artifacts.ensure_checkpoint("adapgrasp", profile, tag="-nofgwgaw", fgw_gaw=False))
+    return {"with": with_, "without": without}
 
 
-def _finish(name: str, args, payload: dict, markdown: str, started: float, seeds, models: dict) -> int:
-    data = artifacts.dataset_dir(args.profile)
-    payload = dict(payload)
-    payload["models"] = models
-    payload["provenance"] = artifacts.provenance(
-        f"adapgrasp sim {name} --profile {args.profile} --trials {args.trials_used} --workers {args.workers}",
-        args.profile, seeds, data_dir=data if data.exists() else None, started=started)
-    out = write_results(name, args.profile, payload, markdown)
-    print(markdown)
-    print(f"wrote {out}")
-    return 0
+def run_named(name: str, profile: str, model: str | None = None, trials: int | None = None, workers: int = 2,
+              progress: bool = True, categories=None, write: bool = True) -> dict:
+    """Run experiment `name` (table4 | table5 | fig5 | fig6) as `adapgrasp sim NAME` does and
+    return its payload; with `write`, also results/<profile>/<name>.json (provenance) and .md.
 
-
-def table5_main(args) -> int:
+    `categories` restricts Table V to some category ids (the smoke profile's chapters use it; the
+    payload records it).
+    """
+    if name not in ("table4", "table5", "fig5", "fig6"):
+        raise ValueError(f"unknown AdapGrasp experiment {name!r}; choose table4, table5, fig5 or fig6")
     t0 = time.time()
-    prof, trials, models = _setup(args, need_two=True)
-    args.trials_used = trials
-    t = table5(models, trials, args.workers, seed=prof.seed)
-    return _finish("table5", args, t, table5_markdown(t), t0, [prof.seed], models)
+    prof = profiles.get(profile)
+    n = default_trials(name, profile) if trials is None else int(trials)
+    if n < 1:
+        raise ValueError(f"trials must be >= 1, got {n}")
+    models = resolve_models(profile, model, need_without=name in ("table5", "fig6"))
+    if name == "table5":
+        payload = table5(models, n, workers, seed=prof.seed, categories=categories, progress=progress)
+        md = table5_markdown(payload)
+    elif name == "table4":
+        payload = table4(models["with"], n, workers, seed=prof.seed, progress=progress)
+        md = table4_markdown(payload)
+    else:
+        f = (fig5(models["with"], n, workers, seed=prof.seed, progress=progress) if name == "fig5"
+             else fig6(models, n, workers, seed=prof.seed, progress=progress))
+        payload, md = f, figure_markdown(f)
+    cmd = f"adapgrasp sim {name} --profile {profile} --trials {n} --workers {workers}"
+    if model is not None:
+        cmd += f" --model {model}"
+    data = artifacts.dataset_dir(profile)
+    meta = {"models": models, "trials_per_cell": n, "categories": None if categories is None else list(categories),
+            "force_threshold_N": force_threshold(), "threshold": DEFAULT_THRESHOLD,
+            "provenance": artifacts.provenance(cmd, profile, [prof.seed], data_dir=data if data.exists() else None,
+                                               started=t0)}
+    payload.update(meta)
+    if write:
+        slim = {**payload, "trials": [_slim(r) for r in payload["trials"]]}
+        payload["results_file"] = str(write_results(name, profile, slim, md))
+    payload["markdown"] = md
+    return payload
 
 
-def table4_main(args) -> int:
-    t0 = time.time()
-    prof, trials, models = _setup(args, need_two=False)
-    trials = args.trials if args.trials is not None else 10 * prof.sim_trials
-    args.trials_used = trials
-    t = table4(models["with"], trials, args.workers, seed=prof.seed)
-    return _finish("table4", args, t, table4_markdown(t), t0, [prof.seed], models)
+def _cli(name: str):
+    def entry(args) -> int:
+        r = run_named(name, args.profile, model=args.model, trials=args.trials, workers=args.workers)
+        print(r["markdown"])
+        print(f"wrote {r['results_file']}")
+        return 0
+
+    entry.__name__ = f"{name}_main"
+    entry.__doc__ = f"`adapgrasp sim {name}`: see `run_named`."
+    return entry
 
 
-def fig5_main(args) -> int:
-    t0 = time.time()
-    prof, trials, models = _setup(args, need_two=False)
-    trials = args.trials if args.trials is not None else max(1, prof.sim_trials // 2)
-    args.trials_used = trials
-    f = fig5(models["with"], trials, args.workers, seed=prof.seed)
-    return _finish("fig5", args, {**f, "trials": [_slim(r) for r in f["trials"]]}, figure_markdown(f), t0,
-                   [prof.seed], models)
-
-
-def fig6_main(args) -> int:
-    t0 = time.time()
-    prof, trials, models = _setup(args, need_two=True)
-    trials = args.trials if args.trials is not None else max(1, prof.sim_trials // 2)
-    args.trials_used = trials
-    f = fig6(models, trials, args.workers, seed=prof.seed)
-    return _finish("fig6", args, {**f, "trials": [_slim(r) for r in f["trials"]]}, figure_markdown(f), t0,
-                   [prof.seed], models)
+table4_main, table5_main, fig5_main, fig6_main = (_cli(n) for n in ("table4", "table5", "fig5", "fig6"))
