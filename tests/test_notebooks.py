@@ -70,3 +70,14 @@ def test_runner_only_selects_and_rejects_unknown(tmp_path):
         [p.stem for p in NOTEBOOKS if p.stem.startswith("01_")]
     with pytest.raises(notebooks.NotebookError, match="no notebook"):
         notebooks.discover(ROOT / "notebooks", only=["no_such_chapter"])
+
+
+def test_cli_reports_bad_selection_in_one_line(tmp_path, capsys):
+    from adapgrasp_lite import cli
+
+    rc = cli.main(["notebooks", "--profile", "smoke", "--out", str(tmp_path), "--only", "no_such_chapter"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 1 and len(err) == 1 and "no_such_chapter" in err[0]
+    rc = cli.main(["notebooks", "--profile", "huge", "--out", str(tmp_path), "--only", "01"])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 1 and len(err) == 1 and "unknown profile" in err[0]

@@ -117,6 +117,7 @@ def run_all(profile: str = "book", out="build/notebooks", only=None, folder=None
     Prints one progress line per notebook and a timing table at the end; writes
     `<out>/timings.json`. Raises NotebookError for the first notebook that fails.
     """
+    profiles.get(profile)
     out = Path(out)
     paths = discover(folder, only)
     if not paths:
