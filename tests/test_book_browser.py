@@ -43,14 +43,11 @@ def toc_files():
     def walk(entries):
         for e in entries or []:
             if "file" in e:
-                files.append(e["file"])
+                files.append(str(Path(e["file"]).with_suffix("")))
             walk(e.get("sections"))
-            walk(e.get("chapters"))
-            for part in e.get("parts", []) if isinstance(e.get("parts"), list) else []:
-                walk(part.get("chapters"))
 
     walk(toc.get("chapters"))
-    for part in toc.get("parts", []):
+    for part in toc.get("parts") or []:
         walk(part.get("chapters"))
     return files
 
