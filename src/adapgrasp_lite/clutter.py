@@ -58,7 +58,7 @@ class WorldConfig:
     tray_thickness: float = 0.01
     drop_height: tuple = (0.08, 0.30)  # objects are released this high above the tray floor
     drop_spread: float = 0.045       # ... within this distance of the tray centre, so that they pile up
-    settle_steps: int = 360
+    settle_steps: int = 240
     marker_size: float = 0.05        # side of the black marker square on the palm
     time_step: float = 1.0 / 240.0
 
@@ -139,7 +139,7 @@ class ClutterWorld:
 
         for cat in self.rng.choice(SEEN_IDS, size=n_objects, replace=n_objects > len(SEEN_IDS)):
             self._drop_object(cat)
-            self.step(60)
+            self.step(40)
         self.step(config.settle_steps)
         self.remove_outside()
 
@@ -287,12 +287,12 @@ class GripperConfig:
     kind: str = "compliant"          # `sim.GRIPPERS` entry
     grip_depth: float = 0.015        # the jaws close this far below the grasp point's surface
     clearance: float = 0.004         # the pads stay this far above the tray floor
-    approach_height: float = 0.15    # start of the descent above the grasp point
+    approach_height: float = 0.10    # start of the descent above the grasp point
     speed: float = 0.4               # descent and lift
     close_force: float = 10.0        # closing without FGW: each finger pushes at most this (sim.FIRM_FORCE)
     close_speed: float = 0.15        # each finger, m/s
     settle_steps: int = 30           # after the fingers could have met
-    lift: float = 0.12
+    lift: float = 0.10
     success_rise: float = 0.06       # an object that rose this much with the gripper is grasped
 
 
@@ -353,7 +353,7 @@ def execute_grasp(world: ClutterWorld, plan, target: int | None, config: Gripper
     for k in range(1, n + 1):
         g.move_to([x, y, gz + cfg.lift * k / n])
         world.step(1)
-    world.step(30)
+    world.step(20)
     touching = g.touching()
     lifted = [b for b in world.objects if world.position(b)[2] - before[b] > cfg.success_rise and b in touching]
     p = world.p
@@ -361,7 +361,7 @@ def execute_grasp(world: ClutterWorld, plan, target: int | None, config: Gripper
     p.removeBody(g.body, physicsClientId=world.client)
     for b in lifted:
         world.remove(b)
-    world.step(60)
+    world.step(30)
     return {"success": bool(lifted), "grasped": lifted, "collision": bool(collided),
             "collided_with": sorted(collided), "grasp_z": float(gz)}
 
