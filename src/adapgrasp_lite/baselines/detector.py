@@ -1,0 +1,93 @@
+"""`PixelwiseDetector`: a pixel-wise network behind the detector contract of `train`.
+
+The contract (CONTRIBUTING.md, shared with `model.AdapGraspNet`): `config` (a JSON-able dict that
+rebuilds the model), `loss(images, targets) -> dict` and `predict(images, orig_sizes, threshold,
+topk) -> list[dict]` with grasps in original-image pixels.
+"""
+from __future__ import annotations
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from . import maps as M
+from . import nets
+
+LOSSES = {"mse": F.mse_loss, "smooth_l1": F.smooth_l1_loss}
+
+
+class PixelwiseDetector(nn.Module):
+    """Wraps `net` (images (B, 3, H, W) -> maps (B, 5, H, W)) with label conversion and decoding.
+
+    config keys used here: input_size [H, W], loss ("mse" | "smooth_l1"), max_width (pixels of
+    the original image that map to 1.0 in the width/FGW maps), h_ratio, quality_sigma,
+    angle_sigma, width_sigma, peak_min_distance (map pixels), peak_threshold, max_peaks.
+    """
+
+    def __init__(self, net: nn.Module, config: dict):
+        super().__init__()
+        if config.get("loss") not in LOSSES:
+            raise ValueError(f"config['loss'] must be one of {sorted(LOSSES)}, got {config.get('loss')!r}")
+        self.net = net
+        self.config = dict(config)
+
+    @property
+    def input_size(self):
+        return tuple(int(s) for s in self.config["input_size"])
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        """images (B, 3, H, W) in [0, 1] -> raw maps (B, 5, H, W) in `maps.MAP_NAMES` order."""
+        if images.ndim != 4 or images.shape[1] != 3:
+            raise ValueError(f"images must have shape (B, 3, H, W), got {tuple(images.shape)}")
+        return self.net(images)
+
+    def target_maps(self, targets, out_size) -> torch.Tensor:
+        """Dataset targets -> training maps (B, 5, H, W) float32 (the GG-CNN label conversion)."""
+        out = []
+        for i, t in enumerate(targets):
+            try:
+                g = t["grasps"].detach().cpu().numpy() if torch.is_tensor(t["grasps"]) else np.asarray(t["grasps"])
+                orig = [int(s) for s in (t["orig_size"].tolist() if torch.is_tensor(t["orig_size"]) else t["orig_size"])]
+                m = M.grasps_to_maps(g, out_size, orig, max_width=float(self.config["max_width"]))
+            except (KeyError, ValueError) as e:
+                raise ValueError(f"target {i} ({t.get('image_id', '?')}): {e}") from e
+            out.append(np.stack([m[k] for k in M.MAP_NAMES]))
+        return torch.from_numpy(np.stack(out))
+
+    def loss(self, images: torch.Tensor, targets) -> dict:
+        """The per-map regression losses (MSE for GG-CNN, smooth L1 for GR-ConvNet / TF-Grasp) and their sum."""
+        if len(targets) != len(images):
+            raise ValueError(f"{len(images)} images but {len(targets)} targets")
+        pred = self(images)
+        target = self.target_maps(targets, pred.shape[-2:]).to(pred.device, pred.dtype)
+        fn = LOSSES[self.config["loss"]]
+        parts = {f"loss_{k}": fn(pred[:, j], target[:, j]) for j, k in enumerate(M.MAP_NAMES)}
+        parts["loss"] = sum(parts.values())
+        return parts
+
+    @torch.no_grad()
+    def predict(self, images: torch.Tensor, orig_sizes, threshold: float = 0.0, topk: int | None = None) -> list:
+        """Decode each image's maps into grasps in original pixels, scores descending, labels -1."""
+        was_training = self.training
+        self.eval()
+        try:
+            maps = self(images).cpu().numpy()
+        finally:
+            self.train(was_training)
+        c = self.config
+        out = []
+        for b in range(len(maps)):
+            orig = [int(s) for s in (orig_sizes[b].tolist() if torch.is_tensor(orig_sizes[b]) else orig_sizes[b])]
+            g, s = M.maps_to_grasps({k: maps[b, j] for j, k in enumerate(M.MAP_NAMES)}, orig,
+                                    max_width=float(c["max_width"]), h_ratio=float(c["h_ratio"]),
+                                    quality_sigma=float(c["quality_sigma"]), angle_sigma=float(c["angle_sigma"]),
+                                    width_sigma=float(c["width_sigma"]), min_distance=int(c["peak_min_distance"]),
+                                    threshold=float(c["peak_threshold"]), num_peaks=int(c["max_peaks"]))
+            keep = s >= threshold
+            g, s = g[keep], s[keep]
+            if topk is not None:
+                g, s = g[:topk], s[:topk]
+            out.append({"grasps": g.astype(np.float64), "scores": s.astype(np.float64),
+                        "labels": np.full(len(g), -1, dtype=np.int64)})
+        return out
