@@ -82,6 +82,36 @@ def _next(z: np.ndarray) -> np.ndarray:
     return np.concatenate([z[:, 1:], z[:, :1]], axis=1)
 
 
+# numpy reduces slowly along a short last axis (here 4..16 polygon slots against thousands
+# of pairs); the helpers below loop over the few columns instead, each step vectorised over
+# all pairs, which is several times faster.
+
+def _any_negative(s: np.ndarray) -> np.ndarray:
+    """(P, K) -> bool (P,): whether any entry of a row is < 0."""
+    out = s[:, 0] < 0
+    for k in range(1, s.shape[1]):
+        out |= s[:, k] < 0
+    return out
+
+
+def _running_count(mask: np.ndarray) -> np.ndarray:
+    """(P, K) bool -> (P, K) int: the number of True entries up to and including each column."""
+    out = np.empty(mask.shape, dtype=np.int64)
+    c = np.zeros(mask.shape[0], dtype=np.int64)
+    for k in range(mask.shape[1]):
+        c += mask[:, k]
+        out[:, k] = c
+    return out
+
+
+def _row_sum(x: np.ndarray) -> np.ndarray:
+    """(P, K) -> (P,): the sum of each row."""
+    out = x[:, 0].copy()
+    for k in range(1, x.shape[1]):
+        out += x[:, k]
+    return out
+
+
 def _widen(z: np.ndarray, width: int) -> np.ndarray:
     """Padded polygons (P, K) -> (P, width >= K), the new slots copies of vertex 0."""
     K = z.shape[1]
@@ -104,7 +134,7 @@ def _clip_rows(z: np.ndarray, n: np.ndarray, s: np.ndarray):
     # Candidates in polygon order: vertex i (if inside), then the crossing on edge i -> i+1.
     cand = np.stack([z, z + t * (zn - z)], axis=2).reshape(P, 2 * K)
     mask = np.stack([keep, cross], axis=2).reshape(P, 2 * K)
-    dest = np.cumsum(mask, axis=1, dtype=np.int32) - 1
+    dest = _running_count(mask) - 1
     n_out = dest[:, -1] + 1
     width = max(int(n_out.max()), 1)
     # Scatter the kept candidates to their slots; dropped ones go to a spare last column.
@@ -128,7 +158,7 @@ def _clip_halfplane(z: np.ndarray, n: np.ndarray, s: np.ndarray):
     K = z.shape[1]
     # Padding repeats vertex 0 and empty rows hold zeros (s > 0 at the centre of B), so the
     # rows with a vertex outside are those with a negative s anywhere.
-    todo = s.min(axis=1) < 0
+    todo = _any_negative(s)
     if not todo.any():
         return z, n
     if todo.all():
@@ -146,41 +176,40 @@ def _shoelace(z: np.ndarray) -> np.ndarray:
     Im(conj(z_i) z_{i+1}) = x_i y_{i+1} - x_{i+1} y_i; the padding only adds zero-length
     edges, which contribute nothing.
     """
-    return 0.5 * np.abs((np.conj(z) * _next(z)).imag.sum(axis=1))
+    return 0.5 * np.abs(_row_sum((np.conj(z) * _next(z)).imag))
 
 
-def _separated(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def _separated(a: np.ndarray, b: np.ndarray, da: np.ndarray, db: np.ndarray, rel: np.ndarray) -> np.ndarray:
     """Separating-axis test for P pairs of rectangles a (P, 5), b (P, 5) -> bool (P,).
 
-    True where one of the four side directions separates the pair (exact for rectangles), so
-    it has no overlap and need not be clipped. On an axis of A the pair is separated when the
-    centre offset projected on it exceeds A's half-extent plus B's projected half-extent.
+    da, db: the centre offset of B from A in A's and in B's frame (complex (P,)); rel:
+    exp(i (theta_b - theta_a)). True where one of the four side directions separates the
+    pair (exact for rectangles), so it has no overlap and need not be clipped: on an axis of
+    A that is when the offset projected on it exceeds A's half-extent plus B's projected
+    half-extent, and likewise on B's axes.
     """
-    dx, dy = b[:, 0] - a[:, 0], b[:, 1] - a[:, 1]
-    dc = np.abs(np.cos(b[:, 4] - a[:, 4]))
-    ds = np.abs(np.sin(b[:, 4] - a[:, 4]))
     hwa, hha, hwb, hhb = a[:, 2] / 2, a[:, 3] / 2, b[:, 2] / 2, b[:, 3] / 2
-    sep = np.zeros(len(a), dtype=bool)
-    for r, hw, hh, ohw, ohh in ((a, hwa, hha, hwb, hhb), (b, hwb, hhb, hwa, hha)):
-        c, s = np.cos(r[:, 4]), np.sin(r[:, 4])
-        sep |= np.abs(dx * c + dy * s) > hw + ohw * dc + ohh * ds
-        sep |= np.abs(dy * c - dx * s) > hh + ohw * ds + ohh * dc
-    return sep
+    c, s = np.abs(rel.real), np.abs(rel.imag)
+    return ((np.abs(da.real) > hwa + hwb * c + hhb * s) | (np.abs(da.imag) > hha + hwb * s + hhb * c)
+            | (np.abs(db.real) > hwb + hwa * c + hha * s) | (np.abs(db.imag) > hhb + hwa * s + hha * c))
 
 
-def _pair_intersection(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+def _pair_intersection(a: np.ndarray, ea: np.ndarray, b: np.ndarray, eb: np.ndarray) -> np.ndarray:
     """Intersection areas of P pairs of rectangles a (P, 5), b (P, 5) -> (P,).
 
-    A is clipped in B's own frame, where B is the axis-aligned box |u| <= w/2, |v| <= h/2;
-    coordinates relative to B's centre also keep the shoelace sums small and accurate.
+    ea, eb: exp(i theta) of each (complex (P,)). A is clipped in B's own frame, where B is
+    the axis-aligned box |u| <= w/2, |v| <= h/2; coordinates relative to B's centre also keep
+    the shoelace sums small and accurate.
     """
+    d = (b[:, 0] - a[:, 0]) + 1j * (b[:, 1] - a[:, 1])
+    rel = eb * np.conj(ea)
+    db = d * np.conj(eb)
     out = np.zeros(len(b))
-    live = ~_separated(a, b)
-    a, b = a[live], b[live]
-    # A's corners in B's frame: rotate A's centre offset by -theta_b and A's own corner offsets
-    # by theta_a - theta_b (no large absolute coordinates, so no cancellation).
-    offset = ((a[:, 0] - b[:, 0]) + 1j * (a[:, 1] - b[:, 1])) * np.exp(-1j * b[:, 4])
-    z = offset[:, None] + _local_corners(a) * np.exp(1j * (a[:, 4] - b[:, 4]))[:, None]
+    live = ~_separated(a, b, d * np.conj(ea), db, rel)
+    a, b, db, rel = a[live], b[live], db[live], rel[live]
+    # A's corners in B's frame: its own corner offsets turned by theta_a - theta_b, around
+    # A's centre, which sits at -db (no large absolute coordinates, so no cancellation).
+    z = _local_corners(a) * np.conj(rel)[:, None] - db[:, None]
     hw, hh = (b[:, 2] / 2)[:, None], (b[:, 3] / 2)[:, None]
     n = np.full(len(b), 4)
     z, n = _clip_halfplane(z, n, hw - z.real)
@@ -219,15 +248,18 @@ def rotated_intersection_area(a, b) -> np.ndarray:
     if len(a) == 0 or len(b) == 0:
         return out
     ii, jj = candidate_pairs(a, b)
+    area_a, area_b = a[:, 2] * a[:, 3], b[:, 2] * b[:, 3]
+    ea, eb = np.exp(1j * a[:, 4]), np.exp(1j * b[:, 4])
     for start in range(0, len(ii), _PAIR_CHUNK):
         i, j = ii[start:start + _PAIR_CHUNK], jj[start:start + _PAIR_CHUNK]
         # The area is symmetric; clipping the smaller rectangle by the larger needs fewer
         # clipping steps (a contained rectangle needs none).
-        ai, bj = a[i], b[j]
-        swap = (ai[:, 2] * ai[:, 3] > bj[:, 2] * bj[:, 3])[:, None]
-        out[i, j] = _pair_intersection(np.where(swap, bj, ai), np.where(swap, ai, bj))
-    # Round-off can put an intersection a few ulps above the smaller area.
-    return np.minimum(out, np.minimum((a[:, 2] * a[:, 3])[:, None], (b[:, 2] * b[:, 3])[None, :]))
+        swap = area_a[i] > area_b[j]
+        p, q = np.where(swap[:, None], b[j], a[i]), np.where(swap[:, None], a[i], b[j])
+        ep, eq = np.where(swap, eb[j], ea[i]), np.where(swap, ea[i], eb[j])
+        # Round-off can put an intersection a few ulps above the smaller area.
+        out[i, j] = np.minimum(_pair_intersection(p, ep, q, eq), np.minimum(area_a[i], area_b[j]))
+    return out
 
 
 def rotated_iou(a, b) -> np.ndarray:
