@@ -24,8 +24,8 @@ from .. import camera, grasp as G, sim
 CLEARANCE = 0.02          # w = local width + CLEARANCE (1 cm each side), m
 ANNOTATORS = 5            # simulated annotators, as the paper's five volunteers
 ANNOTATOR_NOISE = 0.08    # std of each annotator's error on the affordance score (0..1)
-GRASP_SPACING = 0.028     # spacing of grasp positions along the axis, m
-MAX_PER_OBJECT = 7
+GRASP_SPACING = 0.034     # spacing of grasp positions along the axis, m
+MAX_PER_OBJECT = 6
 
 
 def part_footprint(part: dict, n: int = 16) -> np.ndarray:

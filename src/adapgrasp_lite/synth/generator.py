@@ -101,6 +101,24 @@ def make_image(seed: int, index: int, split: str, cid: int) -> dict:
             "label": label_arrays(scene)}
 
 
+def annotation_counts(images: int, seed: int = 0) -> dict:
+    """Images, objects and grasps per split that `generate(images, seed)` writes, without rendering.
+
+    The scene and its annotation depend only on (seed, index), not on the render, so these are
+    exactly the dataset's counts (used to report the grasp count at the paper's 3000 images).
+    """
+    out = {k: {"images": 0, "objects": 0, "grasps": 0} for k in SPLITS}
+    for gi, (split, _) in enumerate(plan(images)):
+        sc = S.sample_scene(np.random.default_rng([seed, gi, 0]), unseen=(split == "unseen"))
+        S.annotate_scene(sc, np.random.default_rng([seed, gi, 1]))
+        c = out[split]
+        c["images"] += 1
+        c["objects"] += sum(1 for o in sc["objects"] if o["grasps_px"])
+        c["grasps"] += sum(len(o["grasps_px"]) for o in sc["objects"])
+    out["total"] = {k: sum(out[s][k] for s in SPLITS) for k in ("images", "objects", "grasps")}
+    return out
+
+
 def write_image(root, split: str, index: int, files: dict) -> None:
     """Write the files of one image, each atomically, the label last (`datasets.save_adapgrasp_label`)."""
     from ..datasets import save_adapgrasp_label
@@ -200,4 +218,4 @@ def generate_main(args) -> int:
     return 0
 
 
-__all__ = ["generate", "generate_main", "label_arrays", "make_image", "plan", "split_sizes", "CATEGORY_NAMES"]
+__all__ = ["annotation_counts", "generate", "generate_main", "label_arrays", "make_image", "plan", "split_sizes", "CATEGORY_NAMES"]
