@@ -330,7 +330,16 @@ def run_trials(specs, workers: int = 2, progress: bool = True, desc: str = "tria
     if workers is None or workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     if workers == 1 or len(specs) <= 1:
-        return [run_trial(s) for s in tqdm(specs, desc=desc, disable=not progress)]
+        # one torch thread here too: a trial's network is small, and extra threads only contend
+        torch = sys.modules.get("torch")
+        before = torch.get_num_threads() if torch is not None else None
+        try:
+            if torch is not None:
+                torch.set_num_threads(1)
+            return [run_trial(s) for s in tqdm(specs, desc=desc, disable=not progress)]
+        finally:
+            if before is not None:
+                torch.set_num_threads(before)
     # fork where available: a spawned worker re-imports torch (seconds on a loaded 2-core machine).
     # PyTorch resets its intra-op thread pool in a forked child (pthread_atfork), as DataLoader
     # workers rely on; the child runs one thread (`_init_worker`).
@@ -554,11 +563,18 @@ def figure_markdown(f: dict) -> str:
 # --------------------------------------------------------------------------------------------
 # CLI entries
 # --------------------------------------------------------------------------------------------
+# Trials per row of Table IV and per cell of Figs. 5 and 6 (Table V uses the profile's sim_trials
+# per category): the paper's 100 per Table IV row in `paper`, fewer in `book` for the CI budget.
+TABLE4_TRIALS = {"smoke": 2, "book": 50, "paper": 100}
+FIGURE_TRIALS = {"smoke": 1, "book": 3, "paper": 10}
+
+
 def default_trials(name: str, profile: str) -> int:
-    """Trials per cell for an experiment in a profile: Table V the profile's `sim_trials` per
-    category, Table IV 10 x that per row (100 at 10, as the paper), Figs. 5 and 6 half of it."""
-    n = profiles.get(profile).sim_trials
-    return {"table5": n, "table4": 10 * n, "fig5": max(1, n // 2), "fig6": max(1, n // 2)}[name]
+    """Trials per cell of experiment `name` in `profile` (see TABLE4_TRIALS, FIGURE_TRIALS)."""
+    prof = profiles.get(profile)
+    if name == "table5":
+        return prof.sim_trials
+    return (TABLE4_TRIALS if name == "table4" else FIGURE_TRIALS)[prof.name]
 
 
 def resolve_models(profile: str, model: str | None = None, need_without: bool = True) -> dict:
@@ -582,7 +598,7 @@ def run_named(name: str, profile: str, model: str | None = None, trials: int | N
     return its payload; with `write`, also results/<profile>/<name>.json (provenance) and .md.
 
     `categories` restricts Table V to some category ids (the smoke profile's chapters use it; the
-    payload records it).
+    payload records it). With model=ORACLE the files are named <name>-oracle.
     """
     if name not in ("table4", "table5", "fig5", "fig6"):
         raise ValueError(f"unknown AdapGrasp experiment {name!r}; choose table4, table5, fig5 or fig6")
@@ -613,7 +629,8 @@ def run_named(name: str, profile: str, model: str | None = None, trials: int | N
     payload.update(meta)
     if write:
         slim = {**payload, "trials": [_slim(r) for r in payload["trials"]]}
-        payload["results_file"] = str(write_results(name, profile, slim, md))
+        fname = name + ("-oracle" if model == ORACLE else "")   # the control never overwrites the model's
+        payload["results_file"] = str(write_results(fname, profile, slim, md))
     payload["markdown"] = md
     return payload
 
@@ -631,3 +648,47 @@ def _cli(name: str):
 
 
 table4_main, table5_main, fig5_main, fig6_main = (_cli(n) for n in ("table4", "table5", "fig5", "fig6"))
+
+
+# --------------------------------------------------------------------------------------------
+# Frames of one executed grasp (chapter "From pixels to a grasp")
+# --------------------------------------------------------------------------------------------
+PHASES = (("approach", {"descend": 1, "close": 0, "lift": 0, "hold": 0}),
+          ("at the grasp", {"close": 0, "lift": 0, "hold": 0}),
+          ("closed", {"lift": 0, "hold": 0}),
+          ("lifted and held", {}))
+
+
+def grasp_frames(scene: dict, target: int, plan, cam_to_world, gripper="compliant", view=None,
+                 size=(320, 240), seed: int = 0):
+    """Frames of the simulated execution of `plan` (an `execution.GraspPlan`) on object `target`.
+
+    The trial is deterministic, so each phase is the same trial run up to that phase (PHASES)
+    and rendered from `view` (a cam_to_world 4x4; default: oblique, 0.35 m from the grasp).
+    Returns ([(caption, rgb (H, W, 3) uint8)], the full trial's `sim.TrialResult`, force trace list).
+    """
+    from . import sim
+
+    pos, scale = grasp_point(plan, cam_to_world, gripper)
+    lim = gripper_limits(gripper)
+    open_w = min(plan.init_width * scale, lim.max_width)
+    kw = ({"final_width": min(plan.final_width * scale, open_w)} if plan.final_width is not None
+          else {"force_threshold": force_threshold()})
+    if view is None:
+        view = camera.look_at(pos + [0.22, -0.22, 0.18], pos + [0, 0, 0.02], [0, 0, 1])
+    K = camera.intrinsics_from_fov(50.0, *size)
+    frames, result, trace = [], None, []
+    cid = sim.connect()
+    try:
+        for caption, steps in PHASES:
+            tr = [] if not steps else None
+            r = sim.run_grasp_trial(scene, target, pos, plan.yaw, open_w, gripper=gripper, seed=seed,
+                                    position_noise=EXECUTION_NOISE, cid=cid, steps=steps, trace=tr, **kw)
+            world = sim.World(cid, -1, [])
+            rgb, _, _ = sim.render(world, K, view, *size)
+            frames.append((caption, rgb))
+            if not steps:
+                result, trace = r, tr
+    finally:
+        sim.disconnect(cid)
+    return frames, result, trace
