@@ -239,3 +239,26 @@ def test_a_baseline_learns_to_find_a_painted_grasp(name):
     assert len(p["grasps"]) >= 1
     top = p["grasps"][0]
     assert abs(top[G.X] - 128.0) < 16 and abs(top[G.Y] - 96.0) < 16
+
+
+def test_predicted_h_is_the_mean_jaw_size_of_the_training_labels():
+    det = B.build("ggcnn", {"input_size": [48, 64]})
+    x = torch.rand(2, 3, 48, 64)
+    det.eval()
+    before = det.predict(x, [(96, 128)] * 2, threshold=-1.0)[0]["grasps"]
+    if len(before):
+        assert np.allclose(before[:, G.H], 0.5 * before[:, G.W])  # untrained: GG-CNN's h = w / 2
+    det.train()
+    det.loss(x, _batch())  # labels with h 20 and 16
+    assert det.jaw_size() == pytest.approx(18.0)
+    det.eval()
+    det.loss(x, _batch())  # evaluation losses do not count
+    assert det.jaw_size() == pytest.approx(18.0)
+    with torch.no_grad():
+        det.net.heads.heads[0].bias.fill_(0.9)  # force peaks
+    g = det.predict(x, [(96, 128)] * 2, threshold=0.0)[0]["grasps"]
+    assert len(g) and np.allclose(g[:, G.H], 18.0)
+    again = B.build("ggcnn", det.config)
+    again.load_state_dict(det.state_dict())  # the statistic travels with the weights
+    assert again.jaw_size() == pytest.approx(18.0)
+    assert B.build("ggcnn", {**det.config, "h_mode": "ratio"}).jaw_size() is None

@@ -13,7 +13,8 @@ Choices shared by the three (stated in chapter 08):
 - width and FGW maps in units of `max_width` = 200 original pixels;
 - decoding: Gaussian-filtered quality (sigma 1 map px = 4 image px; GR-ConvNet uses 2 px at its
   finer 224-px input), peaks at least
-  `peak_min_distance` map px apart above `peak_threshold`, h = w / 2 (GG-CNN), score = GAW = the
+  `peak_min_distance` map px apart above `peak_threshold`, h = the mean jaw size of the training
+  labels (the maps carry no h; GG-CNN's h = w / 2 with h_mode "ratio"), score = GAW = the
   filtered quality clipped to [0, 1] (raw, not snapped to the four levels).
 - optimiser (read by `train.schedule_for` from the keys lr, batch_size, weight_decay, clip): Adam
   (AdamW without weight decay), no gradient clipping, batch 8, lr 1e-3 for GG-CNN and GR-ConvNet
@@ -35,6 +36,7 @@ DISPLAY = {"ggcnn": "GG-CNN-M", "grcnn": "GR-CNN-M", "tfgrasp": "TF-Grasp-M"}
 _COMMON = {
     "input_size": [120, 160],
     "max_width": 200.0,
+    "h_mode": "train_mean",
     "h_ratio": 0.5,
     "quality_sigma": 1.0,
     "angle_sigma": 1.0,

@@ -21,16 +21,31 @@ class PixelwiseDetector(nn.Module):
     """Wraps `net` (images (B, 3, H, W) -> maps (B, 5, H, W)) with label conversion and decoding.
 
     config keys used here: input_size [H, W], loss ("mse" | "smooth_l1"), max_width (pixels of
-    the original image that map to 1.0 in the width/FGW maps), h_ratio, quality_sigma,
+    the original image that map to 1.0 in the width/FGW maps), h_mode, h_ratio, quality_sigma,
     angle_sigma, width_sigma, peak_min_distance (map pixels), peak_threshold, max_peaks.
+
+    The maps carry no jaw size h. With h_mode "train_mean" (the default) a predicted grasp gets
+    the mean h of the training labels, counted in two buffers while training (like BatchNorm's
+    running statistics, saved with the weights); before any training, and with h_mode "ratio",
+    h = h_ratio * w (GG-CNN's h = w / 2).
     """
 
     def __init__(self, net: nn.Module, config: dict):
         super().__init__()
         if config.get("loss") not in LOSSES:
             raise ValueError(f"config['loss'] must be one of {sorted(LOSSES)}, got {config.get('loss')!r}")
+        if config.get("h_mode", "train_mean") not in ("train_mean", "ratio"):
+            raise ValueError(f"config['h_mode'] must be 'train_mean' or 'ratio', got {config.get('h_mode')!r}")
         self.net = net
         self.config = dict(config)
+        self.register_buffer("h_sum", torch.zeros((), dtype=torch.float64))
+        self.register_buffer("h_count", torch.zeros((), dtype=torch.float64))
+
+    def jaw_size(self):
+        """The h given to predicted grasps: the training labels' mean h (pixels), or None for h_ratio * w."""
+        if self.config.get("h_mode", "train_mean") == "ratio" or float(self.h_count) == 0:
+            return None
+        return float(self.h_sum / self.h_count)
 
     @property
     def input_size(self):
@@ -61,6 +76,11 @@ class PixelwiseDetector(nn.Module):
             raise ValueError(f"{len(images)} images but {len(targets)} targets")
         pred = self(images)
         target = self.target_maps(targets, pred.shape[-2:]).to(pred.device, pred.dtype)
+        if self.training:
+            with torch.no_grad():
+                for t in targets:
+                    self.h_sum += t["grasps"][:, 3].double().sum().to(self.h_sum.device)
+                    self.h_count += float(len(t["grasps"]))
         fn = LOSSES[self.config["loss"]]
         parts = {f"loss_{k}": fn(pred[:, j], target[:, j]) for j, k in enumerate(M.MAP_NAMES)}
         parts["loss"] = sum(parts.values())
@@ -76,6 +96,7 @@ class PixelwiseDetector(nn.Module):
         finally:
             self.train(was_training)
         c = self.config
+        h_px = self.jaw_size()
         out = []
         for b in range(len(maps)):
             orig = [int(s) for s in (orig_sizes[b].tolist() if torch.is_tensor(orig_sizes[b]) else orig_sizes[b])]
@@ -84,6 +105,8 @@ class PixelwiseDetector(nn.Module):
                                     quality_sigma=float(c["quality_sigma"]), angle_sigma=float(c["angle_sigma"]),
                                     width_sigma=float(c["width_sigma"]), min_distance=int(c["peak_min_distance"]),
                                     threshold=float(c["peak_threshold"]), num_peaks=int(c["max_peaks"]))
+            if h_px is not None:
+                g[:, 3] = h_px
             keep = s >= threshold
             g, s = g[keep], s[keep]
             if topk is not None:
