@@ -86,8 +86,10 @@ SCHEDULES = {
     # fine-tuned at a tenth of the transformer's lr.
     "paper": Schedule(lr=1e-4, lr_backbone=1e-5, batch_size=16),
     # The small CPU model learns its backbone from scratch in minutes: the backbone needs the full
-    # lr (a 1e-5 lr leaves a random backbone random), and a few hundred steps need a higher lr.
-    "cpu": Schedule(lr=2e-4, lr_backbone=2e-4, batch_size=8),
+    # lr (a 1e-5 lr leaves a random backbone random), a few hundred steps need a higher lr, and
+    # the decay comes late (75 % of the epochs) because a short run is still far from converged
+    # at 40 %.
+    "cpu": Schedule(lr=3e-4, lr_backbone=3e-4, batch_size=8, drop_at=0.75),
     # GG-CNN-M / GR-CNN-M / TF-Grasp-M: trained from scratch, same optimiser and decay rule.
     "baseline": Schedule(lr=1e-3, lr_backbone=1e-3, batch_size=8),
 }
