@@ -212,6 +212,8 @@ def test_check_cli_missing_path(capsys, tmp_path):
     assert cli.main(["data", "check", str(tmp_path / "nope")]) == 2
     cap = capsys.readouterr()
     assert "no such directory" in cap.err and cap.out == ""
+    assert cli.main(["data", "check", str(TINY / "train_label" / "0000.json")]) == 2
+    assert "not a directory" in capsys.readouterr().err
 
 
 def test_check_cli_empty_folder(capsys, tmp_path):

@@ -338,7 +338,8 @@ def check_main(args) -> int:
     """`adapgrasp data check PATH`: print every problem (exit 1) or a summary line (exit 0)."""
     root = Path(args.path)
     if not root.is_dir():
-        print(f"adapgrasp data check: {root}: no such directory", file=sys.stderr)
+        what = "not a directory" if root.exists() else "no such directory"
+        print(f"adapgrasp data check: {root}: {what}", file=sys.stderr)
         return 2
     try:
         problems, counts = _scan(root)
