@@ -9,7 +9,8 @@ the resulting DOM, which is checked page by page:
 - every <img> in the main content resolves to an existing, non-empty image file;
 - a notebook chapter shows at least as many images as its executed notebook has figure outputs,
   and the chapters in FIGURE_CHAPTERS have at least one;
-- pages with math have it rendered by the local MathJax (no network);
+- the page loads no script, stylesheet or image from another host, and pages with math have it
+  rendered by the local MathJax (the book needs no network);
 - a screenshot of a chapter is a valid, non-blank PNG.
 """
 import functools
@@ -102,11 +103,16 @@ class PageParser(HTMLParser):
         super().__init__()
         self.title, self.h1 = "", ""
         self.images, self.math_rendered, self.math_source = [], 0, 0
+        self.resources = []  # every script, stylesheet, image and frame the page loads
         self._in_title = self._in_h1 = self._in_body = False
         self._main_depth = 0
 
     def handle_starttag(self, tag, attrs):
         a = dict(attrs)
+        if tag in ("script", "img", "iframe") and a.get("src"):
+            self.resources.append(a["src"])
+        elif tag == "link" and a.get("href") and (a.get("rel") or "") in ("stylesheet", "preload", "icon"):
+            self.resources.append(a["href"])
         if tag == "title" and not self._in_body and not self.title:
             self._in_title = True  # the document title, not an SVG icon's <title>
         elif tag == "body":
@@ -157,6 +163,9 @@ def test_page_renders_with_its_figures(page, server, profile_dir):
     p.feed(dom)
     assert p.title.strip() and "404" not in p.title, f"{page}: bad title {p.title!r}"
     assert p.h1.strip(), f"{page}: no heading in the main content"
+    external = [r for r in p.resources if urlparse(urljoin(url, r)).netloc != urlparse(server).netloc
+                and not r.startswith("data:")]
+    assert not external, f"{page}: loads resources from the network: {external}"
     for src in p.images:
         target = urlparse(urljoin(url, src))
         assert target.netloc == urlparse(server).netloc, f"{page}: image {src} is not served by the book"
