@@ -147,6 +147,16 @@ def test_bad_inputs():
         metrics.evaluate([{"grasps": arr(G(0, 0))}], [arr()])
     with pytest.raises(ValueError, match=r"ground_truths\[0\]"):
         metrics.evaluate([pred([], [])], [np.zeros((2, 5))])
+    with pytest.raises(ValueError, match=r"ground_truths\[1\]\[0\] is degenerate"):
+        metrics.evaluate([pred([], []), pred([], [])], [arr(), arr(G(0, 0, w=0))])
+
+
+def test_degenerate_predictions_are_wrong_not_fatal():
+    gts = [arr(G(100, 100))]
+    preds = [pred([G(100, 100, w=0), G(100, 100, h=np.nan), G(100, 100)], [0.9, 0.8, 0.7])]
+    r = metrics.evaluate(preds, gts)
+    assert (r["n_kept"], r["n_correct"]) == (3, 1) and r["gp"] == pytest.approx(1 / 3)
+    assert r["top1"] == 0.0  # the top-scoring prediction is the degenerate one
 
 
 # ---- precision-recall curve -------------------------------------------------------------------

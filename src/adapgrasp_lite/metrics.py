@@ -23,6 +23,8 @@ A ground-truth GAW of nan (Cornell, Jacquard: no affordance labels) has no level
 with, so the GAW condition is waived for it and GP becomes the precision of the rectangle
 metric. A predicted GAW of nan never satisfies the condition against a labelled ground truth.
 Category labels are not used: a grasp is judged by its geometry, as in the Cornell metric.
+A degenerate predicted rectangle (w or h <= 0, or not finite) is counted as a wrong
+prediction; a degenerate ground-truth rectangle is an error (ValueError naming image and row).
 
 `predictions` is a list with one dict per image, `{"grasps": (K, 7), "scores": (K,)}` (a
 `labels` entry is allowed and ignored); `ground_truths` is a list of (M, 7) arrays, the same
@@ -69,9 +71,25 @@ def _check(predictions, ground_truths):
             gg = grasp.as_grasps(g) if len(g) else grasp.empty()
         except ValueError as e:
             raise ValueError(f"ground_truths[{i}]: {e}") from None
+        geometry.as_boxes(gg, f"ground_truths[{i}]")  # raises naming the image and row
         preds.append((pg, ps))
         gts.append(gg)
     return preds, gts
+
+
+def _proper(pg: np.ndarray) -> np.ndarray:
+    """(K, 7) -> bool (K,): rows that are proper rectangles (finite, w > 0, h > 0)."""
+    r = pg[:, :5]
+    return np.isfinite(r).all(axis=1) & (r[:, 2] > 0) & (r[:, 3] > 0)
+
+
+def _prediction_iou(pg: np.ndarray, gg: np.ndarray) -> np.ndarray:
+    """IoU (K, M) of predictions with ground truth; a degenerate prediction (a detector can emit
+    w = 0 or NaN) overlaps nothing, so it is simply never correct instead of stopping the run."""
+    ok = _proper(pg)
+    iou = np.zeros((len(pg), len(gg)))
+    iou[ok] = geometry.rotated_iou(pg[ok], gg)
+    return iou
 
 
 def _match_image(pg: np.ndarray, gg: np.ndarray):
@@ -83,7 +101,7 @@ def _match_image(pg: np.ndarray, gg: np.ndarray):
     K, M = len(pg), len(gg)
     if K == 0 or M == 0:
         return np.zeros(K, bool), np.full(K, -1), np.zeros((K, M), bool)
-    iou = geometry.rotated_iou(pg, gg)
+    iou = _prediction_iou(pg, gg)
     dang = grasp.angle_diff(pg[:, grasp.THETA][:, None], gg[:, grasp.THETA][None, :])
     gaw_p, gaw_g = pg[:, grasp.GAW][:, None], gg[:, grasp.GAW][None, :]
     same_level = (np.abs(gaw_p - gaw_g) <= GAW_TOLERANCE + _GAW_EPS) | np.isnan(gaw_g)
@@ -105,7 +123,8 @@ def top1_accuracy(predictions, ground_truths) -> float:
     for (pg, ps), gg in zip(preds, gts):
         if len(pg) and len(gg):
             top = pg[int(np.argmax(ps))][None]
-            hits += bool(rectangle_correct(top, gg).any())
+            dang = grasp.angle_diff(top[:, grasp.THETA][:, None], gg[:, grasp.THETA][None, :])
+            hits += bool(((_prediction_iou(top, gg) > IOU_THRESHOLD) & (dang < ANGLE_THRESHOLD)).any())
     return hits / len(preds)
 
 
