@@ -8,6 +8,7 @@ chapters:
   - file: book/how_to_run
   - file: notebooks/01_grasp_representation
   - file: notebooks/02_judging_a_grasp
+  - file: notebooks/03_dataset
   - file: notebooks/07_adapgraspnet
   - file: notebooks/11_safety_in_clutter
   - file: book/references

@@ -213,6 +213,13 @@ def test_skip_resume_and_refusals(small, tmp_path):
     assert _files(root) == ref
     with pytest.raises(ValueError, match="other settings"):
         generator.generate(root, images=10, seed=4, workers=1, progress=False)
+    # the same request made by an older generator version is regenerated, not reused
+    meta = json.loads((root / "dataset.json").read_text())
+    meta["settings"]["version"] = 0
+    (root / "dataset.json").write_text(json.dumps(meta))
+    (root / "train_img" / "0000.png").write_bytes(b"old")
+    generator.generate(root, images=10, seed=3, workers=1, progress=False)
+    assert _files(root) == ref
     junk = tmp_path / "junk"
     junk.mkdir()
     (junk / "notes.txt").write_text("mine")

@@ -32,7 +32,7 @@ from .catalogue import CATEGORY_NAMES, UNSEEN_IDS
 SPLITS = ("train", "val", "test", "unseen")
 KINDS = ("img", "depth", "mask", "scene", "label")   # write order: the label last
 SUFFIX = {"img": ".png", "depth": ".npy", "mask": ".png", "scene": ".json", "label": ".json"}
-VERSION = 1
+VERSION = 2   # bump whenever the bytes a seed gives change (catalogue, physics rule, layout)
 FRACTIONS = {"val": 0.1, "test": 0.1, "unseen": 0.1}
 
 
@@ -144,6 +144,18 @@ def _work(job):
     return gi
 
 
+def _remove_generated(root: Path) -> None:
+    """Delete the split folders and dataset.json this generator writes (nothing else)."""
+    import shutil
+
+    for split in SPLITS:
+        for k in KINDS:
+            d = root / f"{split}_{k}"
+            if d.is_dir():
+                shutil.rmtree(d)
+    (root / "dataset.json").unlink(missing_ok=True)
+
+
 def _clean_temporaries(root: Path) -> None:
     """Remove temporary files an interrupted run left (atomic writes name them `.NNNN.*`)."""
     for split in SPLITS:
@@ -169,10 +181,15 @@ def generate(out_dir, images: int = 3000, seed: int = 0, workers: int | None = N
             meta = json.loads(meta_path.read_text())
         except json.JSONDecodeError as e:
             raise ValueError(f"{meta_path}: not valid JSON ({e})") from None
-        if meta.get("settings") != want:
-            raise ValueError(f"{root} holds a dataset made with other settings ({meta.get('settings')}); "
-                             f"choose another --out or delete it")
-        if meta.get("complete"):
+        have = meta.get("settings") or {}
+        if have != want:
+            same_request = all(have.get(k) == want[k] for k in ("generator", "images", "seed"))
+            if not same_request:
+                raise ValueError(f"{root} holds a dataset made with other settings ({have}); "
+                                 f"choose another --out or delete it")
+            # the same request answered by an older version of this generator: stale, make it again
+            _remove_generated(root)
+        elif meta.get("complete"):
             return root
     elif root.exists() and any(root.iterdir()):
         raise ValueError(f"{root} is not empty and has no dataset.json; choose an empty or new folder")
@@ -182,7 +199,7 @@ def generate(out_dir, images: int = 3000, seed: int = 0, workers: int | None = N
     jobs = [(str(root), seed, gi, split, li) for gi, (split, li) in enumerate(plan(images))
             if not is_complete(root, split, li)]
     workers = min(2, os.cpu_count() or 1) if workers is None else int(workers)
-    from tqdm.auto import tqdm
+    from tqdm import tqdm
 
     bar = tqdm(total=images, initial=images - len(jobs), desc="AdapGrasp-Sim", unit="img", disable=not progress)
     if workers <= 1 or len(jobs) <= 2:

@@ -73,7 +73,7 @@ def validate(categories=None, conditions=CONDITIONS, trials: int = 5, seed: int 
     plus "records": one dict per trial (category, condition, trial, outcome, peak_force, slip, rotation)."""
     cats = range(len(CATALOGUE)) if categories is None else list(categories)
     jobs = [(c, cond, t) for c in cats for cond in conditions for t in range(trials)]
-    from tqdm.auto import tqdm
+    from tqdm import tqdm
 
     cid = sim.connect()
     out, records = {}, []
