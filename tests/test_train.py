@@ -341,3 +341,60 @@ def _ddp_script(data, out, weights_dir) -> str:
         f"torch.save(params, {str(weights_dir)!r} + f'/rank{{rank}}.pt')",
         "torch.distributed.destroy_process_group()",
     ])
+
+
+# --- AdapGraspNet through the same loop ----------------------------------------------------------
+
+def _tiny_adapgrasp_config(tmp_path) -> Path:
+    """A few-thousand-weight AdapGraspNet config (the cpu preset, shrunk) as a JSON file."""
+    from adapgrasp_lite import model
+
+    cfg = model.ModelConfig.preset("cpu", input_size=(32, 48), backbone_widths=(8, 8, 16, 16), hidden_dim=16,
+                                   nheads=2, enc_layers=1, dec_layers=2, dim_feedforward=32, num_queries=8,
+                                   dn_number=8).to_dict()
+    p = tmp_path / "tiny_adapgrasp.json"
+    p.write_text(json.dumps(cfg))
+    return p
+
+
+def test_adapgrasp_smoke_train_evaluate_and_no_dn(tiny, tmp_path):
+    cfg = _tiny_adapgrasp_config(tmp_path)
+    ck = train.train("adapgrasp", tiny, tmp_path / "run", config=str(cfg), epochs=2, progress=False)
+    rows = train.read_log(tmp_path / "run")
+    assert [r["epoch"] for r in rows] == [1, 2]
+    assert all(np.isfinite(r["loss"]) for r in rows) and "loss_dn" in rows[0]
+    det = train.load_detector(ck)
+    assert not det.training and det.config["use_dn"] is True
+    res = train.evaluate(det, tiny, "test")
+    assert res["images"] == 2 and set(evaluate.METRIC_KEYS) <= set(res)
+    assert len(det.predict(torch.rand(1, 3, 32, 48), [(48, 64)], topk=3)[0]["scores"]) == 3
+
+    ck2 = train.train("adapgrasp", tiny, tmp_path / "nodn", config=str(cfg), epochs=1, dn=False, progress=False)
+    assert train.load_checkpoint(ck2)["config"]["use_dn"] is False
+    assert "loss_dn" not in train.read_log(tmp_path / "nodn")[0] or train.read_log(tmp_path / "nodn")[0]["loss_dn"] == 0
+
+
+def test_torchrun_cli_trains_adapgrasp_with_two_processes(tiny, tmp_path):
+    cfg = _tiny_adapgrasp_config(tmp_path)
+    env = {**os.environ, "OMP_NUM_THREADS": "1"}
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2", "--master_addr", "127.0.0.1",
+           "--master_port", str(_free_port()), "-m", "adapgrasp_lite.cli", "train", "--model", "adapgrasp",
+           "--config", str(cfg), "--profile", "smoke", "--data", str(tiny), "--out", str(tmp_path / "run"),
+           "--epochs", "1"]
+    r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=240)
+    assert r.returncode == 0, r.stderr[-3000:]
+    ck = train.load_checkpoint(tmp_path / "run" / "checkpoint.pt")
+    assert ck["epoch"] == 1 and ck["settings"]["world_size"] == 2 and ck["model_name"] == "adapgrasp"
+    assert r.stdout.count("checkpoint.pt") == 1          # only rank 0 reports (and writes)
+
+
+def test_cached_training_items_equal_the_datasets(tiny):
+    fresh = train.TrainTargets(train._dataset(tiny, "train", (32, 48), hflip=True, seed=1))
+    cached = train.TrainTargets(train._dataset(tiny, "train", (32, 48), hflip=True, seed=1), cache=True)
+    for epoch in (0, 1, 2):
+        fresh.set_epoch(epoch)
+        cached.set_epoch(epoch)
+        for i in range(len(fresh)):
+            (a, ta), (b, tb) = fresh[i], cached[i]
+            assert torch.equal(a, b) and torch.equal(ta["grasps"], tb["grasps"])
+    assert len(cached.cache) > len(fresh)      # both flip states of some images were kept

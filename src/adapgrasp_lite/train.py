@@ -310,8 +310,8 @@ class TrainTargets(torch.utils.data.Dataset):
     after a resume.
     """
 
-    def __init__(self, base, fgw_gaw: bool = True):
-        self.base, self.fgw_gaw = base, fgw_gaw
+    def __init__(self, base, fgw_gaw: bool = True, cache: bool = False):
+        self.base, self.fgw_gaw, self.cache = base, fgw_gaw, {} if cache else None
 
     def set_epoch(self, epoch: int) -> None:
         self.base.set_epoch(epoch)
@@ -319,8 +319,23 @@ class TrainTargets(torch.utils.data.Dataset):
     def __len__(self):
         return len(self.base)
 
+    def _item(self, i):
+        """The dataset's item; with `cache`, decoded and resized once per (index, flip).
+
+        Decoding and resizing a 640 x 480 PNG is ~15 % of a CPU epoch of the `cpu` model. The
+        dataset's images are 8-bit values / 255, so they are kept as uint8 (a quarter of the
+        memory) and restored exactly."""
+        if self.cache is None:
+            return self.base[i]
+        key = (i, bool(self.base.flipped(i)))
+        if key not in self.cache:
+            image, target = self.base[i]
+            self.cache[key] = (torch.round(image * 255).to(torch.uint8), target)
+        image, target = self.cache[key]
+        return image.float().div_(255.0), target
+
     def __getitem__(self, i):
-        image, target = self.base[i]
+        image, target = self._item(i)
         if self.fgw_gaw or len(target["grasps"]) == 0:
             return image, target
         g = target["grasps"].clone()
@@ -473,7 +488,7 @@ def train(model: str = "adapgrasp", data=None, out=None, config="cpu", profile: 
     base = _dataset(data, "train", input_size, hflip=True, seed=seed)
     if len(base) == 0:
         raise ValueError(f"{data}: the train split holds no images")
-    train_set = TrainTargets(base, fgw_gaw=fgw_gaw)
+    train_set = TrainTargets(base, fgw_gaw=fgw_gaw, cache=True)
     from . import datasets
 
     sampler = torch.utils.data.DistributedSampler(train_set, num_replicas=world, rank=rank, shuffle=True,
