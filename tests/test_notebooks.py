@@ -55,6 +55,8 @@ def test_runner_reports_failing_cell(tmp_path):
     nbformat.write(nb, src)
     ok = tmp_path / "src" / "98_fine.ipynb"
     nbformat.write(nbformat.v4.new_notebook(cells=nb.cells[:2]), ok)
+    (tmp_path / "out").mkdir()
+    (tmp_path / "out" / "99_broken.ipynb").write_text("{}")  # a stale copy from an earlier run
     with pytest.raises(notebooks.NotebookError, match=r"99_broken\.ipynb failed in cell \d.*KeyError.*no such grasp"):
         notebooks.run_all("smoke", out=tmp_path / "out", folder=src.parent, stream=open("/dev/null", "w"))
     # the notebook that ran is there, the failed one only under .failed

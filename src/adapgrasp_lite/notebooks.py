@@ -12,7 +12,8 @@ Conventions:
   notebook (`notebooks/`), as when a reader opens it in Jupyter. Chapters find project files
   through `adapgrasp_lite.artifacts.home()`, never through relative paths.
 - An executed copy appears under its final name only when the whole notebook ran; a failed run
-  leaves `<out>/NN_name.failed.ipynb` (with the error in its outputs) for inspection.
+  removes any earlier copy and leaves `<out>/NN_name.failed.ipynb` (with the error in its
+  outputs) for inspection.
 - `<out>/timings.json` records the seconds each notebook took in the last run.
 """
 from __future__ import annotations
@@ -67,13 +68,20 @@ def discover(folder=None, only=None) -> list[Path]:
 
 
 def _describe_failure(path: Path, exc: Exception) -> str:
-    """One readable line for a papermill failure: notebook, cell, exception type and message."""
-    cell = getattr(exc, "exec_count", None)
-    index = getattr(exc, "cell_index", None)
+    """One readable line for a papermill failure: notebook, cell, exception type and message.
+
+    papermill's PapermillExecutionError carries the cell index and the error's name and value;
+    other failures (kernel start-up, a cell time-out) only have their own type and message.
+    """
     ename = getattr(exc, "ename", type(exc).__name__)
-    evalue = str(getattr(exc, "evalue", exc)).strip().splitlines()
-    where = f"cell {index}" + (f" (execution count {cell})" if cell is not None else "") if index is not None else "set-up"
-    return f"{path.name} failed in {where}: {ename}: {evalue[0] if evalue else ''}"
+    lines = str(getattr(exc, "evalue", exc)).strip().splitlines()
+    message = lines[0] if lines else ""
+    index = getattr(exc, "cell_index", None)
+    if index is None:
+        return f"{path.name} failed: {ename}: {message}"
+    count = getattr(exc, "exec_count", None)
+    where = f"cell {index}" if count is None else f"cell {index} (execution count {count})"
+    return f"{path.name} failed in {where}: {ename}: {message}"
 
 
 def run_notebook(path, out, profile: str = "book", timeout: int | None = DEFAULT_TIMEOUT) -> Path:
@@ -106,6 +114,8 @@ def run_notebook(path, out, profile: str = "book", timeout: int | None = DEFAULT
         except Exception as exc:  # papermill's own errors and kernel start-up failures alike
             if Path(tmp).exists() and Path(tmp).stat().st_size > 0:
                 os.replace(tmp, failed)
+            if out.exists():  # an executed copy from an earlier run would now be stale
+                out.unlink()
             raise NotebookError(_describe_failure(path, exc)) from exc
     return out
 
