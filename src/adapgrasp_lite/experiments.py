@@ -126,9 +126,18 @@ def oracle_prediction(scene: dict, seed: int) -> dict:
 
 def trial_prediction(detector, rgb) -> dict:
     """The detector's predictions on one frame with every query kept (thresholding is Algorithm 1's)."""
+    import torch
+
     from . import evaluate
 
-    return evaluate.predict_image(detector, rgb, threshold=0.0)
+    # one thread: the network is small, and on a shared 2-core machine more threads only contend
+    # (measured here: 0.15 s with one thread, 1.8 s with two under load)
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        return evaluate.predict_image(detector, rgb, threshold=0.0)
+    finally:
+        torch.set_num_threads(before)
 
 
 def gripper_limits(gripper="compliant"):
@@ -330,16 +339,7 @@ def run_trials(specs, workers: int = 2, progress: bool = True, desc: str = "tria
     if workers is None or workers < 1:
         raise ValueError(f"workers must be >= 1, got {workers}")
     if workers == 1 or len(specs) <= 1:
-        # one torch thread here too: a trial's network is small, and extra threads only contend
-        torch = sys.modules.get("torch")
-        before = torch.get_num_threads() if torch is not None else None
-        try:
-            if torch is not None:
-                torch.set_num_threads(1)
-            return [run_trial(s) for s in tqdm(specs, desc=desc, disable=not progress)]
-        finally:
-            if before is not None:
-                torch.set_num_threads(before)
+        return [run_trial(s) for s in tqdm(specs, desc=desc, disable=not progress)]
     # fork where available: a spawned worker re-imports torch (seconds on a loaded 2-core machine).
     # PyTorch resets its intra-op thread pool in a forked child (pthread_atfork), as DataLoader
     # workers rely on; the child runs one thread (`_init_worker`).
@@ -512,6 +512,20 @@ def fig6(models: dict, trials: int = 1, workers: int = 2, seed: int = 0, progres
              for j, name in enumerate(FIG6_OBJECTS) for col, kw in cols.items() for i in range(trials)]
     res = run_trials(specs, workers, progress, desc="fig6")
     return {"columns": list(cols), "objects": list(FIG6_OBJECTS), "trials": res}
+
+
+def failure_cause(r: dict) -> str:
+    """A trial result's outcome with its cause, without the numbers: "damaged: force over the
+    limit", "unstable: dropped" / "slipped" / "turned", "no_grasp: no candidate", "success"."""
+    if r["outcome"] == "success":
+        return "success"
+    why = r.get("sim", {}).get("reason", r.get("reason", ""))
+    for key, name in (("peak force", "force over the limit"), ("dropped", "dropped"), ("slipped", "slipped"),
+                      ("turned", "turned"), ("no valid depth", "no depth"), ("no candidate", "no candidate"),
+                      ("no object", "no object under the grasp")):
+        if key in why:
+            return f"{r['outcome']}: {name}"
+    return f"{r['outcome']}: {why}"
 
 
 def _slim(r: dict) -> dict:
