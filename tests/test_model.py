@@ -109,7 +109,7 @@ def test_cpu_preset_shapes_and_contract():
 
 
 @pytest.mark.slow
-def test_paper_preset_forward_backward_small_batch():
+def test_paper_preset_forward_backward_small_batch(one_thread):
     torch.manual_seed(0)
     cfg = ModelConfig.preset("paper", input_size=(128, 160))
     m = AdapGraspNet(cfg)
@@ -136,9 +136,17 @@ def rectangle_correct(pred, gt):
         return (iou > 0.25) & (grasp.angle_diff(pred[:, None, 4], gt[None, :, 4]) < np.radians(30))
 
 
-def test_overfit_one_image():
+@pytest.fixture
+def one_thread():
+    """One intra-op thread: on a shared, loaded 2-core machine two threads spin against each other."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+def test_overfit_one_image(one_thread):
     torch.manual_seed(0)
-    torch.set_num_threads(max(1, min(2, torch.get_num_threads())))
     cfg = ModelConfig.preset("cpu", input_size=(96, 128), num_queries=20, dn_number=20)
     m = AdapGraspNet(cfg)
     m.train()
@@ -148,7 +156,7 @@ def test_overfit_one_image():
     t = [target(gt, [4, 4])]
     opt = torch.optim.AdamW(m.parameters(), lr=1e-3, weight_decay=1e-4)
     first = None
-    for _ in range(150):
+    for _ in range(100):
         loss = m.loss(img, t)["loss"]
         first = loss.item() if first is None else first
         opt.zero_grad()

@@ -124,11 +124,13 @@ class AdapGraspNet(nn.Module):
         # query filter (two-stage selection)
         om = self.enc_norm(self.enc_proj(memory))
         enc_logits = self.enc_heads.logits(om)
-        enc_grasps = refine(self._proposals(shapes, b, src.device), self.enc_heads.delta(om))
         q = min(cfg.num_queries, enc_logits.shape[1])
         top = enc_logits.max(-1)[0].topk(q, dim=1)[1]
         sel_logits = torch.gather(enc_logits, 1, top[..., None].expand(-1, -1, enc_logits.shape[-1]))
-        sel_grasps = torch.gather(enc_grasps, 1, top[..., None].expand(-1, -1, 7))
+        # the grasp heads only on the selected tokens: the same values as on all, at Q / S of the cost
+        sel_om = torch.gather(om, 1, top[..., None].expand(-1, -1, om.shape[-1]))
+        sel_anchor = torch.gather(self._proposals(shapes, b, src.device), 1, top[..., None].expand(-1, -1, 7))
+        sel_grasps = refine(sel_anchor, self.enc_heads.delta(sel_om))
         reference = sel_grasps.detach()
         tgt = self.tgt_embed.weight[:q][None].expand(b, -1, -1)
 
@@ -166,7 +168,7 @@ class AdapGraspNet(nn.Module):
             losses["loss"] = losses["loss"] + 0.0 * self.label_enc.weight.sum()
         return losses
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def predict(self, images, orig_sizes, threshold: float = 0.0, topk=None):
         """Top-k queries by score (max class sigmoid), no NMS, in original-image pixels.
 
