@@ -34,7 +34,7 @@ def blob_detector(cfg=CFG):
             if len(xs) < 40:
                 continue
             (cx, cy), (sa, sb), ang = cv2.minAreaRect(np.stack([xs, ys], 1).astype(np.float32))
-            th = np.radians(ang) if sa > sb else np.radians(ang + 90)
+            th = np.radians(ang) if sa < sb else np.radians(ang + 90)  # minAreaRect: side sa lies along ang
             gs.append([cx, cy, min(sa, sb) + 25, 15, float(G.fold_angle(th)), min(sa, sb), 0.875])
             sc.append(len(xs))
         g, s = np.asarray(gs, dtype=np.float64).reshape(-1, 7), np.asarray(sc, dtype=np.float64)

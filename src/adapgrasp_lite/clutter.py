@@ -12,7 +12,7 @@ Units: metres, radians; world z up; the camera frame and pixels follow `camera` 
 Trials (Table I): detect on the rendered frame, let `safety.SafetyStrategy` pick (with or without
 depth prioritization), plan the grasp with AdapGrasp's Algorithm 1 steps (`execution.plan_grasp`:
 ExtractDepth, PixelToCamera, ProjectWidthToRobot), then a floating parallel-jaw gripper opens to w,
-descends, closes to FGW and lifts. A collision is any contact between a gripper link and an object
+descends, closes (with a force limit, as the safety paper's gripper, or to FGW) and lifts. A collision is any contact between a gripper link and an object
 other than the target (the instance under the grasp centre) during the descent and the closing
 (`p.getContactPoints`). A grasp succeeds when an object rises with the gripper.
 
@@ -36,9 +36,6 @@ import numpy as np
 from . import camera
 
 SKIN = (0.87, 0.67, 0.55, 1.0)
-PALETTE = [(0.85, 0.2, 0.2, 1), (0.2, 0.55, 0.85, 1), (0.95, 0.8, 0.2, 1), (0.3, 0.7, 0.3, 1),
-           (0.6, 0.3, 0.7, 1), (0.95, 0.55, 0.15, 1), (0.15, 0.15, 0.15, 1), (0.2, 0.75, 0.75, 1),
-           (0.55, 0.35, 0.2, 1), (0.9, 0.9, 0.9, 1)]
 MARKER_DICT = "DICT_4X4_50"
 MARKER_ID = 7
 
@@ -124,6 +121,7 @@ class ClutterWorld:
         c = self.client
         p.setGravity(0, 0, -9.81, physicsClientId=c)
         p.setTimeStep(config.time_step, physicsClientId=c)
+        p.setPhysicsEngineParameter(deterministicOverlappingPairs=1, physicsClientId=c)
         self.K = camera.intrinsics_from_fov(config.fov_deg, config.width, config.height)
         self.cam_to_world = camera.look_at([0, 0, config.camera_height], [0, 0, 0], [0, 1, 0])
         self._view = camera.view_matrix(self.cam_to_world)
@@ -338,6 +336,9 @@ def execute_grasp(world: ClutterWorld, plan, target: int | None, config: Gripper
     n = max(1, int(math.ceil(cfg.approach_height / (cfg.speed * dt))))
     for k in range(1, n + 1):  # descent
         g.move_to([x, y, top - cfg.approach_height * k / n])
+        world.step(1)
+        collided |= g.touching() & set(others)
+    for _ in range(15):  # the palm lags the commanded path by a few millimetres: let it arrive
         world.step(1)
         collided |= g.touching() & set(others)
     if plan.final_width is None:
