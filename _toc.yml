@@ -10,6 +10,7 @@ chapters:
   - file: notebooks/02_judging_a_grasp
   - file: notebooks/03_dataset
   - file: notebooks/07_adapgraspnet
+  - file: notebooks/08_reproducing_tables
   - file: notebooks/09_pixels_to_grasp
   - file: notebooks/10_fragile_objects
   - file: notebooks/11_safety_in_clutter
