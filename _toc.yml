@@ -9,6 +9,9 @@ chapters:
   - file: notebooks/01_grasp_representation
   - file: notebooks/02_judging_a_grasp
   - file: notebooks/03_dataset
+  - file: notebooks/04_matching
+  - file: notebooks/05_grasp_noise_queries
+  - file: notebooks/06_losses
   - file: notebooks/07_adapgraspnet
   - file: notebooks/08_reproducing_tables
   - file: notebooks/09_pixels_to_grasp
