@@ -4,9 +4,16 @@
 [--trials N] [--workers W]` dispatches through `EXPERIMENTS`. Each AdapGrasp experiment is a
 list of `TrialSpec`s run by `run_trials` in parallel worker processes (one detector per worker);
 a trial is one fresh scene: render, detect, Algorithm 1 (`execution.adapgrasp_execution`),
-execute with the simulated gripper, and the outcome the dynamics gave (`trials.run_trial`).
+execute with the simulated gripper, and the outcome the dynamics gave (`run_trial`).
 Results go to `results/<profile>/<name>.json` (with `artifacts.provenance`) and a Markdown
-table beside it.
+table beside it; `run_named` is the same run for the chapters.
+
+`--model oracle` replaces the detector by the scene's own annotation (`oracle_prediction`): a
+control that separates the physics and the annotation from the model (files `<name>-oracle`).
+
+Executor conventions (`run_trial`): the robot frame is the simulation's world frame, so
+T_c^r = cam_to_world; the first executed grasp of a trial decides its outcome (a damaged or
+dropped object is not retried); the strategy without FGW closes to `force_threshold()`.
 
 Seeds: trial i of cell c uses seed `base_seed + 1000 * c + i`; the with/without variants of
 an experiment see the same scenes.
@@ -16,13 +23,10 @@ from __future__ import annotations
 import importlib
 import json
 import multiprocessing as mp
-import os
 import sys
 import time
-from dataclasses import asdict
-from pathlib import Path
-
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
