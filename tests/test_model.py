@@ -11,6 +11,15 @@ from adapgrasp_lite.model.deformable_attention import MSDeformAttn, ms_deform_at
 from adapgrasp_lite.model.layers import refine, sine_embed
 
 
+@pytest.fixture(autouse=True)
+def one_thread():
+    """One intra-op thread: on a shared, loaded 2-core machine two threads spin against each other."""
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
 def target(grasps, labels, size=(480, 640)):
     return {"grasps": torch.tensor(grasps, dtype=torch.float32), "labels": torch.tensor(labels, dtype=torch.int64),
             "orig_size": torch.tensor(size)}
@@ -109,7 +118,7 @@ def test_cpu_preset_shapes_and_contract():
 
 
 @pytest.mark.slow
-def test_paper_preset_forward_backward_small_batch(one_thread):
+def test_paper_preset_forward_backward_small_batch():
     torch.manual_seed(0)
     cfg = ModelConfig.preset("paper", input_size=(128, 160))
     m = AdapGraspNet(cfg)
@@ -136,16 +145,7 @@ def rectangle_correct(pred, gt):
         return (iou > 0.25) & (grasp.angle_diff(pred[:, None, 4], gt[None, :, 4]) < np.radians(30))
 
 
-@pytest.fixture
-def one_thread():
-    """One intra-op thread: on a shared, loaded 2-core machine two threads spin against each other."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
-
-
-def test_overfit_one_image(one_thread):
+def test_overfit_one_image():
     torch.manual_seed(0)
     cfg = ModelConfig.preset("cpu", input_size=(96, 128), num_queries=20, dn_number=20)
     m = AdapGraspNet(cfg)
