@@ -18,6 +18,7 @@ values of each seed, their mean and sample standard deviation, the checkpoint it
 """
 from __future__ import annotations
 
+import os
 import sys
 import time
 from pathlib import Path
@@ -173,8 +174,17 @@ def ablation_metrics(profile: str, seeds=(0,), progress: bool = True) -> dict:
 # --------------------------------------------------------------------------------------------
 
 def _provenance(table: str, profile: str, seeds, started: float) -> dict:
+    """`artifacts.provenance` plus the hardware the evaluation ran on (training may have run elsewhere:
+    each run's checkpoint records its own settings)."""
+    import platform
+
+    import torch
+
     cmd = f"adapgrasp reproduce {table} --profile {profile} --seeds {len(seeds)}"
-    return artifacts.provenance(cmd, profile, list(seeds), data_dir=artifacts.dataset_dir(profile), started=started)
+    p = artifacts.provenance(cmd, profile, list(seeds), data_dir=artifacts.dataset_dir(profile), started=started)
+    p["hardware"] = {"device": torch.cuda.get_device_name(0) if torch.cuda.is_available() else "cpu",
+                     "machine": platform.machine(), "cpus": os.cpu_count(), "torch_threads": torch.get_num_threads()}
+    return p
 
 
 def _cell(s: dict | None, digits: int = 2) -> str:
