@@ -102,10 +102,10 @@ def test_run_trials_parallel_equals_serial():
 def test_table4_command_writes_results_with_provenance(tmp_path, monkeypatch, capsys):
     monkeypatch.setenv("ADAPGRASP_HOME", str(tmp_path))
     assert X.main(ns(experiment="table4", trials=2)) == 0
-    out = json.loads((tmp_path / "results" / "smoke" / "table4.json").read_text())
+    out = json.loads((tmp_path / "results" / "smoke" / "table4-oracle.json").read_text())
     assert out["rows"]["single"]["trials"] == 2 and out["rows"]["multi"]["trials"] == 2
     assert out["provenance"]["profile"] == "smoke" and "adapgrasp sim table4" in out["provenance"]["command"]
     assert all(len(t["categories"]) >= 2 for t in out["trials"] if t["label"] == "multi")
     assert set(c for t in out["trials"] for c in t["categories"]) <= set(C.UNSEEN_IDS)
-    md = (tmp_path / "results" / "smoke" / "table4.md").read_text()
+    md = (tmp_path / "results" / "smoke" / "table4-oracle.md").read_text()
     assert md.startswith("| Method |") and "Single object" in md

@@ -157,8 +157,36 @@ def demo_camera():
     return K, T
 
 
+MIN_HEIGHT = 0.015                   # the Panda's fingertips cannot pinch flatter objects off the table
+MIN_SLACK = 0.01                     # the opening must exceed the object's width by this much, m
+MIN_GRASP_Z = 0.012                  # lowest grasp-link height: the fingertips reach 7 mm below it
+
+
+def panda_categories() -> list:
+    """Seen categories the Panda's hand can take: the largest instance's width across the graspable
+    axis fits the 80 mm opening with MIN_SLACK to spare (a wider annotated w is clipped to the
+    opening, and reported), and it stands at least MIN_HEIGHT tall."""
+    from .synth import annotate
+    from .synth import catalogue as C
+    from .synth import scene as S
+
+    out = []
+    for cid in C.SEEN_IDS:
+        obj = S.instantiate(cid, np.random.default_rng(0), (0.0, 0.0), 0.0, str(cid), 1)
+        s = C.SCALE_RANGE[1] / obj["scale"]
+        foot = annotate.object_footprint(obj) * s
+        height = max(annotate.part_height(pt) for pt in obj["parts"]) * s
+        across = foot[:, 1].max() - foot[:, 1].min()
+        if C.CATALOGUE[cid]["round"]:
+            across = min(across, foot[:, 0].max() - foot[:, 0].min())
+        if across + MIN_SLACK <= MAX_WIDTH and height >= MIN_HEIGHT:
+            out.append(int(cid))
+    return out
+
+
 def demo_scene(seed: int = 0, objects: int = 4, categories=None) -> dict:
-    """A table with `objects` seen-category instances inside the overhead camera's view (seeded).
+    """A table with `objects` instances inside the overhead camera's view (seeded), drawn from
+    `categories` (default: `panda_categories()`).
 
     Objects are kept apart by their footprint's bounding circles (plus 2 cm), and the whole
     footprint stays 40 px inside the image, so every object can be seen and reached.
@@ -169,7 +197,7 @@ def demo_scene(seed: int = 0, objects: int = 4, categories=None) -> dict:
 
     rng = np.random.default_rng(seed)
     K, T = demo_camera()
-    ids = list(C.SEEN_IDS) if categories is None else list(categories)
+    ids = panda_categories() if categories is None else list(categories)
     placed, circles = [], []
     margin = 40
     for _ in range(400):
@@ -284,6 +312,7 @@ def run_demo(model: str, seed: int = 0, objects: int = 4, max_grasps: int | None
             def execute(plan, k=k):
                 pos_r, scale = experiments.grasp_point(plan, T_c_r)
                 pos = (W @ np.append(pos_r, 1.0))[:3]
+                pos[2] = max(pos[2], MIN_GRASP_Z)   # the Panda's fingertips must not hit the table
                 yaw = plan.yaw  # robot and world axes are parallel (the base is only translated)
                 target_i = experiments.target_under(plan, inst, world.bodies)
                 target = world.bodies[target_i] if target_i >= 0 else None
