@@ -14,34 +14,8 @@ from adapgrasp_lite.safety import GRASP, ArucoGate, SafetyStrategy
 CFG = clutter.WorldConfig()
 
 
-def blob_detector(cfg=CFG):
-    """A geometric stand-in detector for the tests: depth blobs inside the tray, a grasp across each
-    blob's short side, scored by blob area (bigger first; it knows nothing about height)."""
-    K = camera.intrinsics_from_fov(cfg.fov_deg, cfg.width, cfg.height)
-    a = (cfg.tray_inner / 2 - 0.004) * K[0, 0] / cfg.camera_height
-    x0, x1, y0, y1 = int(K[0, 2] - a), int(K[0, 2] + a), int(K[1, 2] - a), int(K[1, 2] + a)
-    floor = cfg.camera_height - cfg.tray_thickness
-
-    def detect(rgb, depth):
-        m = np.zeros(depth.shape, np.uint8)
-        m[y0:y1, x0:x1] = depth[y0:y1, x0:x1] < floor - 0.006
-        grad = np.hypot(cv2.Sobel(depth, cv2.CV_32F, 1, 0), cv2.Sobel(depth, cv2.CV_32F, 0, 1))
-        m[grad > 0.02] = 0
-        n, lab = cv2.connectedComponents(m)
-        gs, sc = [], []
-        for i in range(1, n):
-            ys, xs = np.nonzero(lab == i)
-            if len(xs) < 40:
-                continue
-            (cx, cy), (sa, sb), ang = cv2.minAreaRect(np.stack([xs, ys], 1).astype(np.float32))
-            th = np.radians(ang) if sa < sb else np.radians(ang + 90)  # minAreaRect: side sa lies along ang
-            gs.append([cx, cy, min(sa, sb) + 25, 15, float(G.fold_angle(th)), min(sa, sb), 0.875])
-            sc.append(len(xs))
-        g, s = np.asarray(gs, dtype=np.float64).reshape(-1, 7), np.asarray(sc, dtype=np.float64)
-        o = np.argsort(-s, kind="stable")
-        return dict(grasps=g[o], scores=s[o] / max(s.max(initial=1.0), 1.0), labels=np.zeros(len(o), int))
-
-    return detect
+def blob_detector():
+    return clutter.depth_blob_detector(CFG)
 
 
 @pytest.fixture(scope="module")
@@ -70,6 +44,26 @@ def test_objects_pile_up(world):
     assert len(world.objects) >= 8
     # a lone object lies at most ~3 cm high (largest half extent); some must rest on others
     assert (z > world.floor_z + 0.045).any()
+
+
+def test_depth_blob_detector_grasps_a_lone_box_across_its_short_side():
+    with clutter.ClutterWorld(seed=0, n_objects=0) as w:
+        b = w._box([0.05, 0.015, 0.02], [0.03, -0.02, w.floor_z + 0.02], (1, 0, 0, 1), mass=0.1,
+                   orn=w.p.getQuaternionFromEuler([0, 0, 0.5]))
+        w.objects.append(b)
+        w.step(30)
+        f = w.render()
+        pred = clutter.depth_blob_detector(CFG)(f.rgb, f.depth)
+    assert len(pred["grasps"]) == 1 and pred["scores"][0] == 1.0
+    g = pred["grasps"][0]
+    u, v, _ = camera.world_to_pixel([0.03, -0.02, w.floor_z + 0.04], w.K, w.cam_to_world)
+    assert abs(g[0] - u) < 3 and abs(g[1] - v) < 3
+    # the box's long axis is world yaw 0.5; seen from above with image y = -world y it is -0.5 in the
+    # image, so the opening axis (across) is -0.5 + pi/2
+    assert G.angle_diff(g[G.THETA], -0.5 + np.pi / 2) < np.radians(4)
+    # the short side (3 cm) in pixels at the box top's depth, plus the clearance
+    short_px = 0.03 * w.K[0, 0] / (CFG.camera_height - w.floor_z - 0.04)
+    assert g[G.W] == pytest.approx(short_px + 25, abs=3)
 
 
 def test_same_seed_same_scene():

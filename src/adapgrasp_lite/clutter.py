@@ -547,6 +547,60 @@ def checkpoint_detector(path, topk: int = 100):
     return detect
 
 
+REFERENCE = "depth-blobs"  # the name of the geometric reference detector in a detector spec
+
+
+def depth_blob_detector(world: WorldConfig = WorldConfig(), min_pixels: int = 40, clearance_px: float = 25.0):
+    """A geometric reference detector (not a learned one) as a callable (rgb, depth) -> prediction dict.
+
+    The depth image inside the tray, above its floor, is split at depth edges into connected regions;
+    each region larger than `min_pixels` gets one grasp at its centroid across its short side
+    (cv2.minAreaRect), w = short side + `clearance_px`, FGW = short side, GAW 0.875, score = region
+    area / largest area. It is blind to height (the largest region first), which is the situation
+    depth prioritization is for, and it isolates the strategy's effect from a learned detector's quality.
+    """
+    import cv2
+
+    from . import grasp as G
+
+    K = camera.intrinsics_from_fov(world.fov_deg, world.width, world.height)
+    a = (world.tray_inner / 2 - 0.004) * K[0, 0] / world.camera_height
+    x0, x1, y0, y1 = int(K[0, 2] - a), int(K[0, 2] + a), int(K[1, 2] - a), int(K[1, 2] + a)
+    floor = world.camera_height - world.tray_thickness
+
+    def detect(rgb, depth):
+        d = np.nan_to_num(np.asarray(depth, dtype=np.float32), nan=floor)
+        m = np.zeros(d.shape, np.uint8)
+        m[y0:y1, x0:x1] = d[y0:y1, x0:x1] < floor - 0.006
+        m[np.hypot(cv2.Sobel(d, cv2.CV_32F, 1, 0), cv2.Sobel(d, cv2.CV_32F, 0, 1)) > 0.02] = 0
+        n, lab = cv2.connectedComponents(m)
+        gs, sc = [], []
+        for i in range(1, n):
+            ys, xs = np.nonzero(lab == i)
+            if len(xs) < min_pixels:
+                continue
+            (cx, cy), (sa, sb), ang = cv2.minAreaRect(np.stack([xs, ys], 1).astype(np.float32))
+            th = np.radians(ang) if sa < sb else np.radians(ang + 90)  # the side of length sa lies along ang
+            short = min(sa, sb)
+            gs.append([cx, cy, short + clearance_px, 15.0, float(G.fold_angle(th)), short, 0.875])
+            sc.append(len(xs))
+        g, s = np.asarray(gs, dtype=np.float64).reshape(-1, 7), np.asarray(sc, dtype=np.float64)
+        o = np.argsort(-s, kind="stable")
+        return {"grasps": g[o], "scores": s[o] / max(s.max(initial=1.0), 1.0), "labels": np.zeros(len(o), np.int64)}
+
+    detect.__name__ = REFERENCE
+    return detect
+
+
+def make_detector(spec):
+    """A detector from a spec: a callable as is, REFERENCE for `depth_blob_detector`, else a checkpoint path."""
+    if callable(spec):
+        return spec
+    if str(spec) == REFERENCE:
+        return depth_blob_detector()
+    return checkpoint_detector(spec)
+
+
 _WORKER_DETECTORS: dict = {}
 
 
@@ -560,9 +614,9 @@ def _job(job):
     """(kind, detector or checkpoint path, seed, option, scale dict) -> result without frames.
     In a worker process the detector comes as a checkpoint path and is loaded once per worker."""
     kind, det, seed, option, sc = job
-    if isinstance(det, (str, Path)):
+    if not callable(det):
         if str(det) not in _WORKER_DETECTORS:
-            _WORKER_DETECTORS[str(det)] = checkpoint_detector(det)
+            _WORKER_DETECTORS[str(det)] = make_detector(det)
         det = _WORKER_DETECTORS[str(det)]
     if kind == "scene":
         return run_scene(seed, det, option, n_objects=sc["objects"], max_attempts=sc["attempts"])
@@ -793,6 +847,11 @@ def plot_robustness(rob: dict, ax=None):
 DETECTORS = {"GR-CNN-M": "grcnn", "AdapGraspNet": "adapgrasp"}
 
 
+def profile_detectors(profile: str) -> dict:
+    """The detectors of the safety tables: the profile's trained ones and the geometric reference."""
+    return {**profile_checkpoints(profile), "depth-blob reference": REFERENCE}
+
+
 def profile_checkpoints(profile: str) -> dict:
     """{display name: checkpoint path} of the profile's trained detectors (training them if missing)."""
     from . import artifacts
@@ -825,7 +884,7 @@ def run_table1(profile: str, checkpoints: dict | None = None, scenes: int | None
                progress: bool = True) -> dict:
     """Table I with provenance, written to results/<profile>/safety_table1.json (+ .md)."""
     started = time.time()
-    checkpoints = profile_checkpoints(profile) if checkpoints is None else checkpoints
+    checkpoints = profile_detectors(profile) if checkpoints is None else checkpoints
     t = table1(checkpoints, profile, scenes, workers, progress)
     cmd = f"adapgrasp sim safety-table1 --profile {profile}" + (f" --trials {scenes}" if scenes else "")
     _write("safety_table1", profile, t, table1_markdown(t), cmd, t["seeds"], started)
@@ -836,7 +895,7 @@ def run_table2(profile: str, checkpoints: dict | None = None, scenarios: int | N
                progress: bool = True) -> dict:
     """Table II and the marker-robustness sweep with provenance: results/<profile>/safety_table2.json (+ .md)."""
     started = time.time()
-    checkpoints = profile_checkpoints(profile) if checkpoints is None else checkpoints
+    checkpoints = profile_detectors(profile) if checkpoints is None else checkpoints
     t = table2(checkpoints, profile, scenarios, workers, progress)
     t["robustness"] = marker_robustness(reps=SCALE[profile]["robust_reps"])
     cmd = f"adapgrasp sim safety-table2 --profile {profile}" + (f" --trials {scenarios}" if scenarios else "")
@@ -868,7 +927,7 @@ def _main(args, which: str) -> int:
     except ValueError as e:
         print(f"adapgrasp sim: {e}", file=sys.stderr)
         return 2
-    checkpoints = None
+    checkpoints = None  # the profile's trained detectors (and, in Table I, the geometric reference)
     if args.model:
         p = Path(args.model)
         if not p.exists():
