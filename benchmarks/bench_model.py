@@ -4,7 +4,8 @@
 
 Prints images/s of `predict` at the preset's input size, of the backbone alone (the
 baseline measured in the same run, so a loaded machine shows up as both numbers
-falling), their ratio, and training steps (loss + backward + AdamW step) in images/s
+falling), their ratio, the same per CPU-second of this process (which a shared machine's
+load affects much less; with --threads 1 it estimates one idle core), and training steps (loss + backward + AdamW step) in images/s
 with ~30 grasps per image. The target for the cpu preset is >= 30 images/s inference
 on two cores. Random weights and images: throughput does not depend on them.
 """
@@ -20,14 +21,20 @@ import torch
 from adapgrasp_lite.model import AdapGraspNet, ModelConfig
 
 
-def rate(fn, images: int, repeats: int) -> float:
+def rate(fn, images: int, repeats: int) -> tuple[float, float]:
+    """(images per wall-clock second, images per CPU-second of this process), medians over repeats.
+
+    On a machine shared with other jobs the wall-clock rate falls with the load; the CPU-time
+    rate does not (much), and with one thread it estimates the rate on one idle core.
+    """
     fn()  # warm-up
-    times = []
+    wall, cpu = [], []
     for _ in range(repeats):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         fn()
-        times.append(time.perf_counter() - t)
-    return images / float(np.median(times))
+        wall.append(time.perf_counter() - t)
+        cpu.append(time.process_time() - c)
+    return images / float(np.median(wall)), images / float(np.median(cpu))
 
 
 def fake_targets(batch, k, h0=480, w0=640, seed=0):
@@ -64,9 +71,10 @@ def main(argv=None) -> int:
     with torch.inference_mode():
         base = rate(lambda: model.backbone(images), args.batch, args.repeats)
     infer = rate(lambda: model.predict(images, sizes), args.batch, args.repeats)
-    print(f"backbone only (baseline)   {base:8.1f} images/s")
-    print(f"predict (full model)       {infer:8.1f} images/s   = {infer / base:.2f} x backbone, "
-          f"{infer / 30.0:.2f} x the 30 images/s target")
+    print(f"{'':27}{'images/s':>10}{'per CPU-s':>11}")
+    print(f"backbone only (baseline)   {base[0]:10.1f}{base[1]:11.1f}")
+    print(f"predict (full model)       {infer[0]:10.1f}{infer[1]:11.1f}   = {infer[0] / base[0]:.2f} x backbone, "
+          f"{infer[0] / 30.0:.2f} x the 30 images/s target (wall clock)")
     model.train()
     targets = fake_targets(args.batch, args.grasps)
     opt = torch.optim.AdamW(model.parameters(), lr=1e-4, weight_decay=1e-4)
@@ -78,8 +86,8 @@ def main(argv=None) -> int:
         opt.step()
 
     train = rate(step, args.batch, max(2, args.repeats // 2))
-    print(f"training step              {train:8.1f} images/s   = {train / infer:.2f} x predict; "
-          f"600 images / epoch = {600 / train:.0f} s")
+    print(f"training step              {train[0]:10.1f}{train[1]:11.1f}   = {train[0] / infer[0]:.2f} x predict; "
+          f"600 images / epoch = {600 / train[0]:.0f} s (wall clock)")
     return 0
 
 
