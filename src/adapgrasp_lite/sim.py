@@ -8,7 +8,8 @@ at pad-centre height, y along the opening (jaw) axis, z up; its pose is (positio
 opening axis at angle `yaw` from world x.
 
 Contact model. Every object carries a contact stiffness k_o (Bullet's `contactStiffness`), and so
-do the finger pads (k_f). Bullet combines two stiffnesses in series, k_c = 1 / (1/k_o + 1/k_f)
+do the gripper's spherical finger pads (k_f; one contact point per pad, so the force is exactly
+stiffness x depth). Bullet combines two stiffnesses in series, k_c = 1 / (1/k_o + 1/k_f)
 (btManifoldResult::calculateCombinedContactStiffness), so the finger's compliance adds to the
 object's: a fin-ray finger is a soft k_f, a rigid finger a very stiff one. A jaw pressed a depth
 d into an object pushes with F = k_c d; when both jaws close a distance s beyond first contact
@@ -94,12 +95,13 @@ def part_shape(part: dict) -> tuple[int, dict, list, list]:
 
 
 def add_object(cid: int, obj: dict, static: bool = False) -> int:
-    """Create the body of one scene object (a dict as in a scene JSON: parts, pose, profile).
+    """Create the body of one scene object (a dict as in a scene JSON: parts, pose, profile);
+    `static` makes it immovable (mass 0). Returns the body id.
 
     A part with `"collide": false` is drawn only, one with `"visual": false` collides only
     (a grape bunch is drawn as berries and collides as its envelope).
     """
-    def arrays(parts, with_color):
+    def arrays(parts):
         a = {"shapeTypes": [], "radii": [], "halfExtents": [], "lengths": [], "pos": [], "orn": [], "rgba": []}
         for part in parts:
             t, kw, pos, orn = part_shape(part)
@@ -112,8 +114,8 @@ def add_object(cid: int, obj: dict, static: bool = False) -> int:
             a["rgba"].append([*part["color"], 1.0])
         return a
 
-    c = arrays([pt for pt in obj["parts"] if pt.get("collide", True)], False)
-    v = arrays([pt for pt in obj["parts"] if pt.get("visual", True)], True)
+    c = arrays([pt for pt in obj["parts"] if pt.get("collide", True)])
+    v = arrays([pt for pt in obj["parts"] if pt.get("visual", True)])
     col = p.createCollisionShapeArray(shapeTypes=c["shapeTypes"], radii=c["radii"], halfExtents=c["halfExtents"],
                                       lengths=c["lengths"], collisionFramePositions=c["pos"],
                                       collisionFrameOrientations=c["orn"], physicsClientId=cid)

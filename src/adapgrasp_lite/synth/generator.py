@@ -32,7 +32,7 @@ from .catalogue import CATEGORY_NAMES, UNSEEN_IDS
 SPLITS = ("train", "val", "test", "unseen")
 KINDS = ("img", "depth", "mask", "scene", "label")   # write order: the label last
 SUFFIX = {"img": ".png", "depth": ".npy", "mask": ".png", "scene": ".json", "label": ".json"}
-VERSION = 2   # bump whenever the bytes a seed gives change (catalogue, physics rule, layout)
+VERSION = 3   # bump whenever the bytes a seed gives change (catalogue, physics rule, layout)
 FRACTIONS = {"val": 0.1, "test": 0.1, "unseen": 0.1}
 
 
@@ -144,18 +144,6 @@ def _work(job):
     return gi
 
 
-def _remove_generated(root: Path) -> None:
-    """Delete the split folders and dataset.json this generator writes (nothing else)."""
-    import shutil
-
-    for split in SPLITS:
-        for k in KINDS:
-            d = root / f"{split}_{k}"
-            if d.is_dir():
-                shutil.rmtree(d)
-    (root / "dataset.json").unlink(missing_ok=True)
-
-
 def _clean_temporaries(root: Path) -> None:
     """Remove temporary files an interrupted run left (atomic writes name them `.NNNN.*`)."""
     for split in SPLITS:
@@ -176,6 +164,7 @@ def generate(out_dir, images: int = 3000, seed: int = 0, workers: int | None = N
     root = Path(out_dir)
     want = settings(images, seed)
     meta_path = root / "dataset.json"
+    stale = False
     if meta_path.exists():
         try:
             meta = json.loads(meta_path.read_text())
@@ -187,17 +176,21 @@ def generate(out_dir, images: int = 3000, seed: int = 0, workers: int | None = N
             if not same_request:
                 raise ValueError(f"{root} holds a dataset made with other settings ({have}); "
                                  f"choose another --out or delete it")
-            # the same request answered by an older version of this generator: stale, make it again
-            _remove_generated(root)
+            # the same request answered by an older version of this generator: stale. Make every
+            # image again, overwriting file by file (atomic renames, the same file names), so that
+            # a reader of the old folder never meets a missing file.
+            stale = True
+        elif meta.get("regenerating"):
+            stale = True  # an interrupted regeneration: older files may remain, make them all again
         elif meta.get("complete"):
             return root
     elif root.exists() and any(root.iterdir()):
         raise ValueError(f"{root} is not empty and has no dataset.json; choose an empty or new folder")
     root.mkdir(parents=True, exist_ok=True)
     _clean_temporaries(root)
-    fileio.write_json(meta_path, {"settings": want, "complete": False})
+    fileio.write_json(meta_path, {"settings": want, "complete": False, "regenerating": stale})
     jobs = [(str(root), seed, gi, split, li) for gi, (split, li) in enumerate(plan(images))
-            if not is_complete(root, split, li)]
+            if stale or not is_complete(root, split, li)]
     workers = min(2, os.cpu_count() or 1) if workers is None else int(workers)
     from tqdm import tqdm
 

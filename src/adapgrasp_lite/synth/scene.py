@@ -99,10 +99,11 @@ def sample_scene(rng: np.random.Generator, unseen: bool = False) -> dict:
     depth = T[2, 3]
     objects, rects, used = [], [], {}
     for _ in range(n):
+        # the category is drawn once per object and kept while its placement is retried, so that
+        # large objects are not crowded out by small ones (the category distribution stays flat)
+        free = [c for c in ids if used.get(c, 0) < 2]  # keys "c" and "ca" only: at most two of a category
+        cat = int(rng.choice(free))
         for _try in range(40):
-            cat = int(rng.choice(ids))
-            if used.get(cat, 0) >= 2:  # keys "c" and "ca" only: at most two of a category
-                continue
             yaw = float(rng.uniform(-np.pi, np.pi))
             uv = rng.uniform([MARGIN_PX, MARGIN_PX], [WIDTH - MARGIN_PX, HEIGHT - MARGIN_PX])
             pos = camera.camera_to_world(camera.pixel_to_camera(uv[0], uv[1], depth, K), T)
