@@ -372,7 +372,7 @@ def execute_grasp(world: ClutterWorld, plan, target: int | None, config: Gripper
 # Scale of the safety experiments per profile: Table I scenes x objects x attempts, Table II
 # scenarios x tests, repetitions per point of the marker-robustness sweep.
 SCALE = {
-    "smoke": dict(scenes=1, objects=4, attempts=3, scenarios=2, tests=2, robust_reps=3),
+    "smoke": dict(scenes=1, objects=4, attempts=3, scenarios=2, tests=2, robust_reps=1),
     "book": dict(scenes=10, objects=10, attempts=10, scenarios=10, tests=10, robust_reps=12),
     "paper": dict(scenes=10, objects=10, attempts=10, scenarios=10, tests=10, robust_reps=40),
 }
