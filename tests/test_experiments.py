@@ -21,6 +21,8 @@ def test_dispatch_table_and_bad_arguments(capsys):
     assert set(X.EXPERIMENTS) == {"table4", "table5", "fig5", "fig6", "safety-table1", "safety-table2"}
     assert X.EXPERIMENTS["safety-table1"] == "clutter:table1_main"
     assert X.EXPERIMENTS["safety-table2"] == "clutter:table2_main"
+    from adapgrasp_lite import clutter
+    assert callable(clutter.table1_main) and callable(clutter.table2_main)
     assert X.main(ns(experiment="table9")) == 2
     assert "unknown experiment 'table9'" in capsys.readouterr().err
     assert X.main(ns(trials=0)) == 2

@@ -595,18 +595,19 @@ def default_trials(name: str, profile: str) -> int:
     return (TABLE4_TRIALS if name == "table4" else FIGURE_TRIALS)[prof.name]
 
 
-def resolve_models(profile: str, model: str | None = None, need_without: bool = True) -> dict:
+def resolve_models(profile: str, model: str | None = None, need_without: bool = True, progress: bool = True) -> dict:
     """{"with": ckpt, "without": ckpt or None}: `model` (or the profile's checkpoint) and the
     profile's model trained without FGW & GAW; ORACLE for both when model is ORACLE."""
     if model == ORACLE:
         return {"with": ORACLE, "without": ORACLE}
     if model is None:
-        with_ = str(artifacts.ensure_checkpoint("adapgrasp", profile))
+        with_ = str(artifacts.ensure_checkpoint("adapgrasp", profile, progress=progress))
     else:
         with_ = str(model)
     without = None
     if need_without:
-        without = str(artifacts.ensure_checkpoint("adapgrasp", profile, tag="-nofgwgaw", fgw_gaw=False))
+        without = str(artifacts.ensure_checkpoint("adapgrasp", profile, tag="-nofgwgaw", fgw_gaw=False,
+                                                  progress=progress))
     return {"with": with_, "without": without}
 
 
@@ -625,7 +626,7 @@ def run_named(name: str, profile: str, model: str | None = None, trials: int | N
     n = default_trials(name, profile) if trials is None else int(trials)
     if n < 1:
         raise ValueError(f"trials must be >= 1, got {n}")
-    models = resolve_models(profile, model, need_without=name in ("table5", "fig6"))
+    models = resolve_models(profile, model, need_without=name in ("table5", "fig6"), progress=progress)
     if name == "table5":
         payload = table5(models, n, workers, seed=prof.seed, categories=categories, progress=progress)
         md = table5_markdown(payload)
