@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from adapgrasp_lite import geometry, grasp
+from adapgrasp_lite import geometry, metrics
 from adapgrasp_lite.model import PRESETS, AdapGraspNet, ModelConfig, normalize_targets
 from adapgrasp_lite.model.deformable_attention import MSDeformAttn, ms_deform_attn_core
 from adapgrasp_lite.model.layers import refine, sine_embed
@@ -135,16 +135,6 @@ def test_paper_preset_forward_backward_small_batch():
     assert m.backbone.num_channels == [512, 1024, 2048, 2048]
 
 
-def rectangle_correct(pred, gt):
-    """The rectangle metric (IoU > 0.25 and angle < 30 deg), from the metrics module if it exists."""
-    try:
-        from adapgrasp_lite import metrics
-        return np.asarray(metrics.rectangle_correct(pred, gt))
-    except (ImportError, AttributeError):
-        iou = geometry.rotated_iou(pred[:, :5], gt[:, :5])
-        return (iou > 0.25) & (grasp.angle_diff(pred[:, None, 4], gt[None, :, 4]) < np.radians(30))
-
-
 def test_overfit_one_image():
     torch.manual_seed(0)
     cfg = ModelConfig.preset("cpu", input_size=(96, 128), num_queries=20, dn_number=20)
@@ -165,7 +155,7 @@ def test_overfit_one_image():
         opt.step()
     assert loss.item() < first / 4
     p = m.predict(img, [(480, 640)], topk=2)[0]
-    correct = rectangle_correct(p["grasps"], gt)
+    correct = metrics.rectangle_correct(p["grasps"], gt)
     assert correct[0].any() and p["labels"][0] == 4 and p["scores"][0] > 0.5
     # each ground truth is covered by one of the two top predictions, and FGW is close
     assert correct.any(0).all()
