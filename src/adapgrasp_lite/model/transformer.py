@@ -53,7 +53,9 @@ class DecoderLayer(nn.Module):
     """Query self-attention (with the DN attention mask) + cross-attention to memory + FFN.
 
     tgt, query_pos: (B, N, C); reference: (B, N, 7); memory, mem_pos: (B, S, C);
-    self_mask: (N, N) bool, True = may not attend (or None).
+    self_mask: (N, N) bool, True = may not attend (or None). Deformable cross-attention
+    samples around the reference's (cx, cy) within its (w, h), read as an axis-aligned box
+    (the rotation is left to the learned offsets).
     """
 
     def __init__(self, dim, nheads, ffn, dropout, attention, n_levels, n_points):
