@@ -249,3 +249,15 @@ def test_cli_errors_are_one_line(tmp_path, capsys):
     err = capsys.readouterr().err
     assert "not empty" in err and "Traceback" not in err
     assert cli.main(["data", "stats", str(tmp_path / "nothing")]) == 2
+
+
+def test_concurrent_generators_of_one_folder_agree(small, tmp_path):
+    """Two chapters calling ensure_dataset at once: the second waits for the first's lock."""
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    root = tmp_path / "shared"
+    with ProcessPoolExecutor(2, mp_context=mp.get_context("spawn")) as ex:
+        futs = [ex.submit(generator.generate, root, 10, 3, 1, False) for _ in range(2)]
+        assert [str(f.result()) for f in futs] == [str(root)] * 2
+    assert _files(root) == _files(small)

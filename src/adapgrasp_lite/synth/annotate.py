@@ -134,7 +134,7 @@ def object_grasps(obj: dict, rng: np.random.Generator | None = None, gripper="co
         r = 0.5 * min(x1 - x0, foot[:, 1].max() - foot[:, 1].min())
         cx = 0.5 * (x0 + x1)
         cands = [(cx + f * r, math.pi / 2) for f in (-0.4, 0.0, 0.4)] + [(cx, math.pi / 2 + math.pi / 3)]
-        reach = 0.4 * r / 0.75 if r > 0 else 1.0  # +-0.4 r scores 0.25 .. 0.5: a mid level
+        reach = 0.4 * r / 0.75 if r > 0 else 1.0  # the chords at +-0.4 r score 0.25 (level 1)
     else:
         a, b = x0 + half + 0.004, x1 - half - 0.004
         n = int(np.clip(round((b - a) / GRASP_SPACING) + 1, 3, MAX_PER_OBJECT))

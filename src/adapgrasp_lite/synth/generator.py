@@ -20,6 +20,7 @@ import json
 import multiprocessing as mp
 import os
 import sys
+from contextlib import contextmanager
 from pathlib import Path
 
 import cv2
@@ -155,13 +156,34 @@ def _clean_temporaries(root: Path) -> None:
                         f.unlink()
 
 
+@contextmanager
+def _exclusive(root: Path):
+    """Hold an exclusive lock beside `root` (`.<name>.lock`): concurrent generators of one folder
+    (two chapters calling `artifacts.ensure_dataset` at once) run one after the other."""
+    import fcntl
+
+    root.parent.mkdir(parents=True, exist_ok=True)
+    with open(root.parent / f".{root.name}.lock", "w") as fh:
+        fcntl.flock(fh, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(fh, fcntl.LOCK_UN)
+
+
 def generate(out_dir, images: int = 3000, seed: int = 0, workers: int | None = None, progress: bool = True) -> Path:
     """Generate AdapGrasp-Sim into `out_dir`; returns the folder.
 
     Skips the work when `dataset.json` says a complete dataset with the same settings is there;
     resumes an interrupted run with the same settings; refuses a folder holding other data.
+    A second call on the same folder while one runs waits for it (then usually skips).
     """
     root = Path(out_dir)
+    with _exclusive(root):
+        return _generate(root, images, seed, workers, progress)
+
+
+def _generate(root: Path, images: int, seed: int, workers, progress: bool) -> Path:
     want = settings(images, seed)
     meta_path = root / "dataset.json"
     stale = False
