@@ -45,6 +45,13 @@ def test_select_candidates_threshold_and_topk():
     assert idx.tolist() == [1, 2] and s.tolist() == [0.9, 0.7]
     _, _, idx = E.select_candidates(pred, threshold=0.0, top_k=1)
     assert idx.tolist() == [1]
+    # relative: at least 0.8 x the best score (0.9) = 0.72 -> only the 0.9 one
+    _, _, idx = E.select_candidates(pred, threshold=0.0, relative=0.8)
+    assert idx.tolist() == [1]
+    _, _, idx = E.select_candidates(pred, threshold=0.0, relative=0.7)
+    assert idx.tolist() == [1, 2]
+    with pytest.raises(ValueError, match="relative"):
+        E.select_candidates(pred, relative=1.5)
     with pytest.raises(ValueError, match="scores"):
         E.select_candidates({"grasps": pred["grasps"]})
 

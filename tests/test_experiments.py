@@ -111,3 +111,15 @@ def test_table4_command_writes_results_with_provenance(tmp_path, monkeypatch, ca
     assert set(c for t in out["trials"] for c in t["categories"]) <= set(C.UNSEEN_IDS)
     md = (tmp_path / "results" / "smoke" / "table4-oracle.md").read_text()
     assert md.startswith("| Method |") and "Single object" in md
+
+
+def test_annotation_error_is_zero_for_the_oracle_and_counts_a_shift():
+    r = X.run_trial(X.TrialSpec(model=X.ORACLE, categories=(12,), seed=3))
+    e = X.annotation_error(r)
+    assert e["centre_px"] == pytest.approx(0.0, abs=1e-9) and e["angle_deg"] == pytest.approx(0.0, abs=1e-9)
+    moved = json.loads(json.dumps(r))
+    moved["plan"]["grasp"][0] += 3.0
+    moved["plan"]["grasp"][4] += np.radians(10.0)
+    e2 = X.annotation_error(moved)
+    assert e2["centre_px"] <= 3.0 + 1e-9 and e2["angle_deg"] <= 10.0 + 1e-9
+    assert X.annotation_error({"outcome": "no_grasp"}) is None

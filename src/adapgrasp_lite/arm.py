@@ -341,7 +341,8 @@ def run_demo(model: str, seed: int = 0, objects: int = 4, max_grasps: int | None
                 return {"success": bool(lifted), "target": target_i, "ik_error": float(err)}
 
             res = execution.adapgrasp_execution(pred, depth, K, T_c_r, execute, limits=execution.GripperLimits(
-                0.0, MAX_WIDTH), threshold=threshold, max_executions=1)
+                0.0, MAX_WIDTH), threshold=threshold, top_k=experiments.TOP_K,
+                relative=experiments.RELATIVE, max_executions=1)
             if res.last is None:
                 out.stop_reason = "the detector proposed no graspable candidate"
                 break

@@ -153,8 +153,9 @@ def order_by_gaw(grasps, scores) -> np.ndarray:
     return np.lexsort((-s, -g[:, G.GAW])).astype(np.int64)
 
 
-def select_candidates(prediction: dict, threshold: float = 0.5, top_k: int | None = None):
-    """The detector's candidate set: grasps with score >= threshold (at most `top_k` by score).
+def select_candidates(prediction: dict, threshold: float = 0.5, top_k: int | None = None, relative: float = 0.0):
+    """The detector's candidate set: grasps with score >= threshold and >= relative * the best
+    score, at most `top_k` of them, by score.
 
     prediction: the detector contract, dict(grasps=(K, 7) original pixels, scores=(K,), ...).
     Returns (grasps (M, 7), scores (M,), original indices (M,)).
@@ -165,7 +166,10 @@ def select_candidates(prediction: dict, threshold: float = 0.5, top_k: int | Non
     s = np.asarray(prediction["scores"], dtype=np.float64).reshape(-1)
     if len(s) != len(g):
         raise ValueError(f"prediction has {len(g)} grasps but {len(s)} scores")
-    keep = np.flatnonzero(s >= threshold)
+    if not 0.0 <= relative <= 1.0:
+        raise ValueError(f"relative must be in [0, 1], got {relative}")
+    floor = max(threshold, relative * float(s.max())) if len(s) else threshold
+    keep = np.flatnonzero(s >= floor)
     keep = keep[np.argsort(-s[keep], kind="stable")]
     if top_k is not None:
         keep = keep[:top_k]
@@ -232,14 +236,14 @@ def plan_grasp(g, depth_image, K, T_cam_to_robot, limits: GripperLimits = Grippe
 def adapgrasp_execution(prediction: dict, depth_image, K, T_cam_to_robot, execute: Callable[[GraspPlan], dict],
                         limits: GripperLimits = GripperLimits(), use_fgw: bool = True, threshold: float = 0.5,
                         top_k: int | None = None, max_executions: int | None = None,
-                        order: str = "gaw") -> ExecutionResult:
+                        order: str = "gaw", relative: float = 0.0) -> ExecutionResult:
     """Algorithm 1 on one detection: candidates by GAW (ties by score), plan, execute until success.
 
     prediction      detector output, dict(grasps=(K, 7) pixels, scores=(K,))
     depth_image     (H, W) metres; K (3, 3) intrinsics; T_cam_to_robot (4, 4)
     execute         callable(GraspPlan) -> dict with at least 'success'
     use_fgw         False: plans carry final_width=None (close until a force threshold)
-    threshold/top_k which predictions count as candidates (see `select_candidates`)
+    threshold, top_k, relative  which predictions count as candidates (see `select_candidates`)
     max_executions  stop after this many executed grasps (None: until success or no candidates)
     order           "gaw" (Algorithm 1) or "score" (the detector's own ranking: the ablation
                     that ignores GAW)
@@ -250,7 +254,7 @@ def adapgrasp_execution(prediction: dict, depth_image, K, T_cam_to_robot, execut
         raise ValueError(f"max_executions must be >= 1 or None, got {max_executions}")
     if order not in ("gaw", "score"):
         raise ValueError(f"order must be 'gaw' or 'score', got {order!r}")
-    grasps, scores, idx = select_candidates(prediction, threshold, top_k)
+    grasps, scores, idx = select_candidates(prediction, threshold, top_k, relative)
     result = ExecutionResult()
     if len(grasps) == 0:
         return result

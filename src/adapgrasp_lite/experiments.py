@@ -51,7 +51,13 @@ FIG5_OBJECTS = ("apple", "plastic_cup", "toothpaste")
 FIG6_OBJECTS = ("eggplant", "banana", "screwdriver", "spoon")
 
 
-DEFAULT_THRESHOLD = 0.3      # detector score that makes a prediction a candidate (see `trial_prediction`)
+# Which predictions are Algorithm 1's candidates: the TOP_K best by score with a score of at least
+# DEFAULT_THRESHOLD and at least RELATIVE x the best score. The paper's detector is thresholded
+# at an absolute score; a model trained for minutes on a CPU is not calibrated (its best scores
+# sit near 0.3), so an absolute 0.5 would leave it without candidates.
+DEFAULT_THRESHOLD = 0.1
+RELATIVE = 0.75
+TOP_K = 10
 MAX_GRIP_DEPTH = 0.03        # m, pads at most this far below the seen top surface (see `grasp_height`)
 PAD_CLEARANCE = 0.001        # m, the spherical pads stay this far above the table (as `synth.annotate`)
 EXECUTION_NOISE = 0.002      # m, std of the executed position's x, y error (hand-eye calibration)
@@ -70,7 +76,7 @@ class TrialSpec:
     gripper      "compliant" (fin-ray-like) or "rigid"
     use_fgw      close to the predicted FGW; False: close until the gripper's force threshold
     order        "gaw" (Algorithm 1) or "score" (GAW-blind ablation)
-    threshold    detector score for a prediction to be a candidate
+    threshold    absolute score floor for a prediction to be a candidate (RELATIVE and TOP_K apply too)
     keep_frames  also return the rendered RGB and the detection (for figures)
     label        free text, carried into the result (the experiment's cell)
     scene        "single" | "multi" (seen categories) | "multi-unseen" (the unseen split's categories)
@@ -299,13 +305,13 @@ def run_trial(spec: TrialSpec) -> dict:
 
         # robot frame = world frame (the floating gripper's base), so T_c^r = cam_to_world
         res = execution.adapgrasp_execution(pred, depth, K, cam_to_world, execute, limits=gripper_limits(spec.gripper),
-                                            use_fgw=spec.use_fgw, threshold=spec.threshold,
-                                            max_executions=1, order=spec.order)
+                                            use_fgw=spec.use_fgw, threshold=spec.threshold, top_k=TOP_K,
+                                            relative=RELATIVE, max_executions=1, order=spec.order)
     finally:
         sim.disconnect(cid)
     out = {"label": spec.label, "seed": spec.seed, "categories": [int(o["category"]) for o in scene["objects"]],
-           "gripper": spec.gripper,
-           "use_fgw": spec.use_fgw, "order": spec.order, "candidates": int(np.sum(pred["scores"] >= spec.threshold)),
+           "gripper": spec.gripper, "scene": spec.scene,
+           "use_fgw": spec.use_fgw, "order": spec.order, "candidates": len(execution.select_candidates(pred, spec.threshold, TOP_K, RELATIVE)[2]),
            "skipped": [a.skipped for a in res.skipped]}
     last = res.last
     if last is None:
@@ -532,6 +538,42 @@ def failure_cause(r: dict) -> str:
     return f"{r['outcome']}: {why}"
 
 
+def annotation_error(r: dict) -> dict | None:
+    """How far a trial's executed grasp is from the nearest annotated grasp of its scene (pixels,
+    degrees): centre distance, axis angle, w, FGW (predicted - annotated) and GAW. None if nothing
+    was executed. The scene is rebuilt from the trial's seed (scenes are deterministic)."""
+    from . import grasp as G
+
+    if "plan" not in r:
+        return None
+    spec = TrialSpec(model=ORACLE, categories=tuple(r["categories"][:1]), seed=r["seed"],
+                     scene=r.get("scene", "single"))
+    ann = oracle_prediction(make_scene(spec), spec.seed)["grasps"]
+    if len(ann) == 0:
+        return None
+    g = np.asarray(r["plan"]["grasp"])
+    d = np.hypot(ann[:, G.X] - g[G.X], ann[:, G.Y] - g[G.Y])
+    k = int(np.argmin(d))
+    return {"centre_px": float(d[k]), "angle_deg": float(np.degrees(G.angle_diff(ann[k, G.THETA], g[G.THETA]))),
+            "w_px": float(g[G.W] - ann[k, G.W]), "fgw_px": float(g[G.FGW] - ann[k, G.FGW]),
+            "gaw": float(g[G.GAW] - ann[k, G.GAW])}
+
+
+def annotation_error_table(trials, label: str) -> str:
+    """Markdown: mean `annotation_error` of the trials with `label`, one row per outcome."""
+    rows = []
+    for oc in ("success", "damaged", "unstable"):
+        errs = [e for r in trials if r["label"] == label and r["outcome"] == oc
+                for e in [annotation_error(r)] if e is not None]
+        if not errs:
+            continue
+        m = {k: float(np.mean([abs(e[k]) if k in ("centre_px", "angle_deg") else e[k] for e in errs])) for k in errs[0]}
+        rows.append([oc, len(errs), f"{m['centre_px']:.1f}", f"{m['angle_deg']:.1f}", f"{m['w_px']:+.1f}",
+                     f"{m['fgw_px']:+.1f}", f"{m['gaw']:+.2f}"])
+    return markdown_table(["outcome", "trials", "centre (px)", "angle (°)", "w error (px)", "FGW error (px)",
+                           "GAW error"], rows)
+
+
 def _slim(r: dict) -> dict:
     """A trial result without its image arrays (for JSON)."""
     return {k: v for k, v in r.items() if k not in ("rgb", "prediction")}
@@ -642,7 +684,8 @@ def run_named(name: str, profile: str, model: str | None = None, trials: int | N
         cmd += f" --model {model}"
     data = artifacts.dataset_dir(profile)
     meta = {"models": models, "trials_per_cell": n, "categories": None if categories is None else list(categories),
-            "force_threshold_N": force_threshold(), "threshold": DEFAULT_THRESHOLD,
+            "force_threshold_N": force_threshold(), "threshold": DEFAULT_THRESHOLD, "relative": RELATIVE,
+            "top_k": TOP_K,
             "provenance": artifacts.provenance(cmd, profile, [prof.seed], data_dir=data if data.exists() else None,
                                                started=t0)}
     payload.update(meta)
