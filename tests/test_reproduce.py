@@ -140,3 +140,14 @@ def test_missing_snapshot_is_a_clear_error(home):
         reproduce.run("table3", "smoke", seeds=1, progress=False)
     args = types.SimpleNamespace(table="table3", profile="smoke", seeds=1)
     assert reproduce.main(args) == 1
+
+
+def test_table2_keeps_the_precision_recall_curve(home):
+    res = reproduce.run("table2", "smoke", seeds=1, progress=False)["table2"]
+    pr = res["rows"][0]["runs"][0]["pr_curve"]
+    assert len(pr["thresholds"]) == len(pr["precision"]) == len(pr["recall"]) > 10
+    # the recall at threshold 0.5 is the table's recall
+    i = min(range(len(pr["thresholds"])), key=lambda j: abs(pr["thresholds"][j] - 0.5))
+    assert pr["recall"][i] * 100 == pytest.approx(res["rows"][0]["ours"]["recall"]["mean"])
+    ax = reproduce.plot_pr_curves(res)
+    assert len(ax.get_lines()) == 2 * len(res["rows"])  # a curve and its 0.5 dot per model

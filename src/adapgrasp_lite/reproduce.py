@@ -94,12 +94,12 @@ def _rel(path) -> str:
 # Evaluation
 # --------------------------------------------------------------------------------------------
 
-def evaluate_checkpoint(path, data) -> dict:
-    """Test-split metrics of one checkpoint (`train.evaluate`, no PR curve) plus where they came from."""
+def evaluate_checkpoint(path, data, pr_curve: bool = False) -> dict:
+    """Test-split metrics of one checkpoint (`train.evaluate`, threshold 0.5) plus where they came from."""
     from . import train
 
     det = train.load_detector(path)
-    res = train.evaluate(det, data, "test", pr_curve=False)
+    res = train.evaluate(det, data, "test", pr_curve=pr_curve)
     info = det.checkpoint_info
     res["checkpoint"] = _rel(path)
     res["epoch"] = int(info["epoch"])
@@ -130,7 +130,7 @@ def model_metrics(profile: str, seeds=(0,), models=MODELS, progress: bool = True
         out[m] = []
         for s in seeds:
             ck = checkpoint(m, profile, seed=s, progress=progress)
-            out[m].append(evaluate_checkpoint(ck, data))
+            out[m].append(evaluate_checkpoint(ck, data, pr_curve=True))
     return out
 
 
@@ -207,7 +207,8 @@ def build_table12(table: str, metrics: dict, profile: str, seeds, started: float
                      "ours": {k: summarize([_in_units(r, k) for r in per_seed]) for k in keys},
                      "paper": {k: PAPER[table].get(m, {}).get(k) for k in keys},
                      "runs": [{"seed": r["seed"], "checkpoint": r["checkpoint"], "epoch": r["epoch"],
-                               "images": r.get("images"), "metrics": {k: r.get(k) for k in COLUMNS}}
+                               "images": r.get("images"), "metrics": {k: r.get(k) for k in COLUMNS},
+                               **({"pr_curve": r["pr_curve"]} if table == "table2" and "pr_curve" in r else {})}
                               for r in per_seed]})
     return {"table": table, "title": TITLES[table], "profile": profile, "seeds": list(seeds),
             "units": {k: COLUMNS[k][2] for k in keys}, "split": "test", "threshold": 0.5,
@@ -352,6 +353,29 @@ def plot_table3(res: dict, axes=None):
         ax.grid(alpha=0.3)
     axes[0].legend(fontsize=8)
     return axes
+
+
+def plot_pr_curves(res: dict, ax=None):
+    """Grasp precision against grasp recall as the score threshold varies (Table II runs, seed 0)."""
+    import matplotlib.pyplot as plt
+
+    if ax is None:
+        _, ax = plt.subplots(figsize=(5, 3.8))
+    for r in res["rows"]:
+        pr = r["runs"][0].get("pr_curve")
+        if not pr:
+            continue
+        t, p, rc = (np.array([np.nan if v is None else v for v in pr[k]], dtype=float)
+                    for k in ("thresholds", "precision", "recall"))
+        line, = ax.plot(rc * 100, p * 100, label=r["method"])
+        at = np.argmin(np.abs(t - res.get("threshold", 0.5)))
+        ax.plot(rc[at] * 100, p[at] * 100, "o", color=line.get_color())
+    ax.set_xlabel("grasp recall (%)")
+    ax.set_ylabel("GP (%)")
+    ax.set_title("score threshold 0 -> 1 (dot: 0.5)", fontsize=9)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    return ax
 
 
 def example_predictions(profile: str, n_images: int = 3, seed: int = 0, threshold: float = 0.5, topk: int = 10):
