@@ -89,7 +89,7 @@ SCHEDULES = {
     # lr (a 1e-5 lr leaves a random backbone random), a few hundred steps need a higher lr, and
     # the decay comes late (75 % of the epochs) because a short run is still far from converged
     # at 40 %.
-    "cpu": Schedule(lr=3e-4, lr_backbone=3e-4, batch_size=8, drop_at=0.75),
+    "cpu": Schedule(lr=4e-4, lr_backbone=4e-4, batch_size=8, drop_at=0.75),
     # GG-CNN-M / GR-CNN-M / TF-Grasp-M: trained from scratch, same optimiser and decay rule.
     "baseline": Schedule(lr=1e-3, lr_backbone=1e-3, batch_size=8),
 }
