@@ -81,6 +81,10 @@ def test_gate_on_rendered_hand_with_and_without_marker(world):
     # the detected marker lies on the hand's instance mask
     cu, cv = corners[0].mean(0).round().astype(int)
     assert fm.mask[cv, cu] == fm.hand_id
+    # the projected marker corners agree with the detected ones (a hand-independent check of the quad)
+    assert world.marker_in_view()
+    uv = camera.world_to_pixel(world.marker_corners, world.K, world.cam_to_world)[:, :2]
+    assert np.abs(np.sort(uv, axis=0) - np.sort(corners[0], axis=0)).max() < 4
     world.add_hand(pose, marker=False)
     f = world.render()
     assert gate.detect(f.rgb)[0] == []
@@ -93,6 +97,16 @@ def test_gate_on_rendered_hand_with_and_without_marker(world):
     world.remove_hand()
     f = world.render()
     assert strat.decide(f.rgb, f.depth, detector=det).action == GRASP
+
+
+def test_marker_out_of_view_is_not_in_view():
+    with clutter.ClutterWorld(seed=0, n_objects=0) as w:
+        # 40 cm to the side at 35 cm below the camera: outside the 45-degree field of view
+        w.add_hand(clutter.HandPose(0.40, 0.0, 0.25), marker=True)
+        assert not w.marker_in_view()
+        assert ArucoGate().detect(w.render().rgb)[0] == []
+        w.add_hand(clutter.HandPose(0.0, 0.0, 0.25), marker=False)
+        assert not w.marker_in_view()
 
 
 def _plan(x, y, z, yaw, width):

@@ -133,6 +133,7 @@ class ClutterWorld:
         self.categories: list[int] = []
         self.hand: int | None = None
         self.marker: int | None = None
+        self.marker_corners = None
         from .synth.catalogue import SEEN_IDS
 
         for cat in self.rng.choice(SEEN_IDS, size=n_objects, replace=n_objects > len(SEEN_IDS)):
@@ -211,6 +212,9 @@ class ClutterWorld:
                                               [0, 0, 0, 1])
             self.marker = p.createMultiBody(0, -1, vis_m, basePosition=mpos, baseOrientation=morn,
                                             physicsClientId=c)
+            half = self.config.marker_size / 2  # the black square's corners, world frame
+            self.marker_corners = np.array([p.multiplyTransforms(mpos, morn, [sx * half, sy * half, 0], [0, 0, 0, 1])[0]
+                                            for sx, sy in ((-1, -1), (1, -1), (1, 1), (-1, 1))])
             tex = p.loadTexture(png, physicsClientId=c)
             p.changeVisualShape(self.marker, -1, textureUniqueId=tex, rgbaColor=[1, 1, 1, 1], physicsClientId=c)
 
@@ -219,6 +223,15 @@ class ClutterWorld:
             if b is not None:
                 self.p.removeBody(b, physicsClientId=self.client)
         self.hand = self.marker = None
+        self.marker_corners = None
+
+    def marker_in_view(self) -> bool:
+        """Do all four corners of the marker's black square project inside the image (in front of the camera)?"""
+        if self.marker_corners is None:
+            return False
+        uvz = camera.world_to_pixel(self.marker_corners, self.K, self.cam_to_world)
+        return bool(np.all((uvz[:, 0] >= 0) & (uvz[:, 0] <= self.config.width - 1) & (uvz[:, 1] >= 0)
+                           & (uvz[:, 1] <= self.config.height - 1)))
 
     # --- running ------------------------------------------------------------------------------
     def step(self, n: int = 1):
@@ -522,7 +535,8 @@ def run_hand_scenario(seed: int, detector, tests: int = 10, n_objects: int = 10,
             fm = w.render()
             dm = gate.decide(fm.rgb, fm.depth, detector=detector)
             stopped = dm.reason == "marker"
-            records.append({"test": t, "pose": [pose.x, pose.y, pose.z, pose.yaw, pose.roll, pose.pitch],
+            in_view = w.marker_in_view()
+            records.append({"marker_in_view": in_view, "missed_in_view": bool(in_view and not stopped),"test": t, "pose": [pose.x, pose.y, pose.z, pose.yaw, pose.roll, pose.pitch],
                             "hand_pixels": int((f.mask == f.hand_id).sum()), "fpd": fpd, "fpd_dp": fpd_dp,
                             "wrongful_stop": wrongful, "stopped": stopped, "reason": dm.reason,
                             "hand_grasp_protected": bool(dm.action == GRASP and on_hand(fm, dm.best))})
@@ -713,11 +727,11 @@ def summarize_table2(res: list) -> dict:
         return [sum(bool(t[key]) for t in r["tests"]) for r in res]
 
     n = [len(r["tests"]) for r in res]
-    m = {k: col(k) for k in ("fpd", "fpd_dp", "stopped", "wrongful_stop", "hand_grasp_protected")}
+    keys = ("fpd", "fpd_dp", "stopped", "wrongful_stop", "hand_grasp_protected", "marker_in_view", "missed_in_view")
+    m = {k: col(k) for k in keys}
     m["tests"] = n
     tot = max(sum(n), 1)
-    m["overall"] = {k: 100.0 * sum(m[k]) / tot for k in ("fpd", "fpd_dp", "stopped", "wrongful_stop",
-                                                         "hand_grasp_protected")}
+    m["overall"] = {k: 100.0 * sum(m[k]) / tot for k in keys}
     m["scenarios"] = [{"seed": r["seed"], "tests": r["tests"]} for r in res]
     return m
 
@@ -732,6 +746,8 @@ def table2_markdown(t: dict) -> str:
                            ("fpd_dp", "FPD-R after depth prioritization"),
                            ("stopped", "FPP-R (stopped by the marker)"),
                            ("hand_grasp_protected", "hand still grasped with protection"),
+                           ("marker_in_view", "marker wholly inside the image"),
+                           ("missed_in_view", "marker wholly inside the image but missed"),
                            ("wrongful_stop", "wrongful stops (no marker)")):
             cells = [f"{v}/{d}" for v, d in zip(m[key], m["tests"])]
             lines.append(f"| {label} | " + " | ".join(cells) + f" | {m['overall'][key]:.1f} |")
