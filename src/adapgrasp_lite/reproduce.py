@@ -109,7 +109,11 @@ def evaluate_checkpoint(path, data, pr_curve: bool = False) -> dict:
 
 
 def summarize(values) -> dict:
-    """{"values", "mean", "std" (sample, ddof=1; None for one value), "n"} of the non-None values."""
+    """{"values", "mean", "std" (sample, ddof=1; None for one value), "n"} over the finite values.
+
+    A metric with nothing to count (no kept or no correct prediction) is nan: stored as None in
+    "values" and left out of the mean; "n" says how many seeds counted.
+    """
     vals = [float(v) for v in values]
     ok = [v for v in vals if v is not None and np.isfinite(v)]
     return {"values": [None if not np.isfinite(v) else v for v in vals],
