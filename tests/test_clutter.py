@@ -165,7 +165,7 @@ def test_table1_smoke_writes_provenance(tmp_path, monkeypatch):
     assert all(0 <= c <= m["attempts"] for c in m["gc_r"] + m["dpgc_r"])
     assert m["marker_stops"] == 0
     saved = json.loads((tmp_path / "results" / "smoke" / "safety_table1.json").read_text())
-    assert saved["provenance"]["profile"] == "smoke" and "safety-table1" in saved["provenance"]["command"]
+    assert saved["provenance"]["profile"] == "smoke" and "run_table1" in saved["provenance"]["command"]
     assert "GC-R" in (tmp_path / "results" / "smoke" / "safety_table1.md").read_text()
 
 

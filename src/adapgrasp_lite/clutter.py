@@ -896,25 +896,34 @@ def _write(name: str, profile: str, table: dict, markdown: str, command: str, se
     return path
 
 
+def _command(which: str, profile: str, detectors, trials, command):
+    """What made a result: the CLI line given by the caller, else the Python call that did."""
+    if command is not None:
+        return command
+    names = "default" if detectors is None else sorted(detectors)
+    return f"clutter.run_{which}({profile!r}, detectors={names}, trials={trials})"
+
+
 def run_table1(profile: str, checkpoints: dict | None = None, scenes: int | None = None, workers: int = 1,
-               progress: bool = True) -> dict:
-    """Table I with provenance, written to results/<profile>/safety_table1.json (+ .md)."""
+               progress: bool = True, command: str | None = None) -> dict:
+    """Table I with provenance, written to results/<profile>/safety_table1.json (+ .md).
+    checkpoints: {name: detector spec} (None: the profile's trained detectors and the reference)."""
     started = time.time()
+    cmd = _command("table1", profile, checkpoints, scenes, command)
     checkpoints = profile_detectors(profile) if checkpoints is None else checkpoints
     t = table1(checkpoints, profile, scenes, workers, progress)
-    cmd = f"adapgrasp sim safety-table1 --profile {profile}" + (f" --trials {scenes}" if scenes else "")
     _write("safety_table1", profile, t, table1_markdown(t), cmd, t["seeds"], started)
     return json.loads(results_path("safety_table1", profile).read_text())
 
 
 def run_table2(profile: str, checkpoints: dict | None = None, scenarios: int | None = None, workers: int = 1,
-               progress: bool = True) -> dict:
+               progress: bool = True, command: str | None = None) -> dict:
     """Table II and the marker-robustness sweep with provenance: results/<profile>/safety_table2.json (+ .md)."""
     started = time.time()
+    cmd = _command("table2", profile, checkpoints, scenarios, command)
     checkpoints = profile_detectors(profile) if checkpoints is None else checkpoints
     t = table2(checkpoints, profile, scenarios, workers, progress)
     t["robustness"] = marker_robustness(reps=SCALE[profile]["robust_reps"])
-    cmd = f"adapgrasp sim safety-table2 --profile {profile}" + (f" --trials {scenarios}" if scenarios else "")
     _write("safety_table2", profile, t, table2_markdown(t), cmd, t["seeds"], started)
     return json.loads(results_path("safety_table2", profile).read_text())
 
@@ -930,6 +939,8 @@ def load_or_run(name: str, profile: str, **kw) -> dict:
         commit = t.get("provenance", {}).get("git_commit", "")
         if commit == artifacts.git_commit() and not commit.endswith("-dirty") and commit != "unknown":
             return t
+    if kw.get("checkpoints") is None:  # the defaults are what the CLI runs without --model
+        kw.setdefault("command", f"adapgrasp sim {name.replace('_', '-')} --profile {profile}")
     return (run_table1 if name == "safety_table1" else run_table2)(profile, **kw)
 
 
@@ -952,7 +963,9 @@ def _main(args, which: str) -> int:
         checkpoints = {p.parent.name or p.stem: p}
     run = run_table1 if which == "safety-table1" else run_table2
     try:
-        t = run(args.profile, checkpoints, args.trials, max(1, int(args.workers or 1)))
+        line = f"adapgrasp sim {which} --profile {args.profile}" + (f" --model {args.model}" if args.model else "") \
+            + (f" --trials {args.trials}" if args.trials else "")
+        t = run(args.profile, checkpoints, args.trials, max(1, int(args.workers or 1)), command=line)
     except (ValueError, FileNotFoundError) as e:
         print(f"adapgrasp sim {which}: {e}", file=sys.stderr)
         return 1
