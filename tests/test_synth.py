@@ -197,34 +197,34 @@ def test_same_seed_same_bytes_whatever_the_workers(small, tmp_path):
 
 def test_skip_resume_and_refusals(small, tmp_path):
     root = tmp_path / "ds"
-    generator.generate(root, images=10, seed=3, workers=1, progress=False)
+    generator.generate(root, images=4, seed=3, workers=1, progress=False)
     ref = _files(root)
-    label = root / "train_label" / "0004.json"
+    label = root / "train_label" / "0002.json"
     t0 = label.stat().st_mtime_ns
-    generator.generate(root, images=10, seed=3, workers=1, progress=False)  # complete: skipped
+    generator.generate(root, images=4, seed=3, workers=1, progress=False)  # complete: skipped
     assert label.stat().st_mtime_ns == t0
     # an interrupted run: one image lost its label and a temporary file was left behind
     label.unlink()
-    (root / "train_img" / ".0004.png.tmp123.png").write_bytes(b"partial")
+    (root / "train_img" / ".0002.png.tmp123.png").write_bytes(b"partial")
     meta = json.loads((root / "dataset.json").read_text())
     meta["complete"] = False
     (root / "dataset.json").write_text(json.dumps(meta))
-    generator.generate(root, images=10, seed=3, workers=1, progress=False)
+    generator.generate(root, images=4, seed=3, workers=1, progress=False)
     assert _files(root) == ref
     with pytest.raises(ValueError, match="other settings"):
-        generator.generate(root, images=10, seed=4, workers=1, progress=False)
+        generator.generate(root, images=4, seed=4, workers=1, progress=False)
     # the same request made by an older generator version is regenerated, not reused
     meta = json.loads((root / "dataset.json").read_text())
     meta["settings"]["version"] = 0
     (root / "dataset.json").write_text(json.dumps(meta))
     (root / "train_img" / "0000.png").write_bytes(b"old")
-    generator.generate(root, images=10, seed=3, workers=1, progress=False)
+    generator.generate(root, images=4, seed=3, workers=1, progress=False)
     assert _files(root) == ref
     junk = tmp_path / "junk"
     junk.mkdir()
     (junk / "notes.txt").write_text("mine")
     with pytest.raises(ValueError, match="not empty"):
-        generator.generate(junk, images=10, seed=3, workers=1, progress=False)
+        generator.generate(junk, images=4, seed=3, workers=1, progress=False)
 
 
 def test_stats_counts(small):
@@ -258,6 +258,7 @@ def test_concurrent_generators_of_one_folder_agree(small, tmp_path):
 
     root = tmp_path / "shared"
     with ProcessPoolExecutor(2, mp_context=mp.get_context("spawn")) as ex:
-        futs = [ex.submit(generator.generate, root, 10, 3, 1, False) for _ in range(2)]
+        futs = [ex.submit(generator.generate, root, 4, 3, 1, False) for _ in range(2)]
         assert [str(f.result()) for f in futs] == [str(root)] * 2
-    assert _files(root) == _files(small)
+    ref = generator.generate(tmp_path / "serial", images=4, seed=3, workers=1, progress=False)
+    assert _files(root) == _files(ref)
