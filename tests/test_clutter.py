@@ -3,7 +3,6 @@ import argparse
 import json
 import types
 
-import cv2
 import numpy as np
 import pytest
 
