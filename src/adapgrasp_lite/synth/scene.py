@@ -9,7 +9,10 @@ A scene is a plain dict (it is saved as the image's scene JSON):
     table_color, light_direction
     objects         list of object dicts: category, name, key (label-file key), instance (mask id),
                     position [x, y, 0], yaw, parts (scaled, coloured), round, profile
-                    (mass, com, friction, spinning, stiffness, damping, damage_force, kind)
+                    (mass, com, friction, spinning, stiffness, damping, damage_force, kind), and
+                    after `annotate_scene`: grasps_world (rows x, y, z, yaw, open width, FGW, GAW;
+                    metres, radians, world frame: what `sim.run_grasp_trial` takes) and grasps_px
+                    (rows of the (K, 7) pixel grasp array, as in the label file)
 """
 from __future__ import annotations
 
