@@ -294,7 +294,7 @@ def run_demo(model: str, seed: int = 0, objects: int = 4, max_grasps: int | None
 
         park = np.array([ARM_BASE[0] + 0.05, ARM_BASE[1] + 0.25, 0.45])
         arm.move_to(park, 0.0, steps=480)
-        sim_settle(arm, 60)
+        arm.step(60)
         snap("start")
         detector = None if model == experiments.ORACLE else experiments._detector(model)
         for k in range(max_grasps):
@@ -337,7 +337,7 @@ def run_demo(model: str, seed: int = 0, objects: int = 4, max_grasps: int | None
                 arm.set_width(MAX_WIDTH)
                 arm.step(90)
                 arm.move_to(park, 0.0, steps=480)
-                sim_settle(arm, 60)
+                arm.step(60)
                 return {"success": bool(lifted), "target": target_i, "ik_error": float(err)}
 
             res = execution.adapgrasp_execution(pred, depth, K, T_c_r, execute, limits=execution.GripperLimits(
@@ -358,11 +358,6 @@ def run_demo(model: str, seed: int = 0, objects: int = 4, max_grasps: int | None
     finally:
         sim.disconnect(cid)
     return out
-
-
-def sim_settle(arm: Panda, n: int):
-    """Let the world settle for n steps with the arm holding its targets."""
-    arm.step(n)
 
 
 def _with_current_poses(scene: dict, world, bodies) -> dict:
