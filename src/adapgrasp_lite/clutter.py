@@ -761,7 +761,7 @@ ROBUSTNESS = {  # one factor varied at a time around the nominal marker (60 px, 
     "size_px": [6, 8, 10, 12, 16, 24, 40, 60],
     "tilt_deg": [0, 30, 50, 60, 70, 75, 80, 85],
     "blur_px": [0, 3, 5, 7, 9, 11, 15, 21],
-    "noise_sigma": [0, 10, 20, 30, 45, 60, 80, 100],
+    "noise_sigma": [0, 25, 50, 75, 100, 125, 150, 200],
 }
 NOMINAL = {"size_px": 60, "tilt_deg": 0, "blur_px": 0, "noise_sigma": 0}
 
