@@ -234,6 +234,10 @@ def test_evaluate_and_predict_commands(tiny, tmp_path, capsys):
     assert res["images"] == 2 and res["provenance"]["profile"] == "book"
     printed = capsys.readouterr().out
     assert "GP (%)" in printed and "FW-MAE (px)" in printed
+    # RUN/checkpoint (the spelling) and the run folder name the same checkpoint
+    for spelling in (ck.parent / "checkpoint", ck.parent):
+        assert cli.main(["evaluate", str(spelling), "--data", str(tiny), "--out", str(tmp_path / "m2.json")]) == 0
+        assert json.loads((tmp_path / "m2.json").read_text())["gp"] == res["gp"]
 
     img = tiny / "test_img" / "0000.png"
     gj, drawn = tmp_path / "g.json", tmp_path / "d.png"

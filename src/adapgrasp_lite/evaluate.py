@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from . import fileio, grasp
-from .train import CheckpointError, detector_from_checkpoint, load_checkpoint
+from .train import CheckpointError, detector_from_checkpoint, load_checkpoint, resolve_checkpoint
 
 METRIC_KEYS = ("gp", "recall", "fw_mae", "fw_mre", "top1")
 METRIC_NAMES = {"gp": "GP (%)", "recall": "recall (%)", "fw_mae": "FW-MAE (px)", "fw_mre": "FW-MRE (%)",
@@ -30,6 +30,7 @@ PR_THRESHOLDS = np.round(np.linspace(0.0, 1.0, 101), 2)
 
 def load_detector(checkpoint):
     """The detector stored in `checkpoint` (our format, weights_only), on the CPU, in eval mode."""
+    checkpoint = resolve_checkpoint(checkpoint)
     ck = load_checkpoint(checkpoint)
     det = detector_from_checkpoint(ck, checkpoint)
     det.eval()
@@ -138,7 +139,7 @@ def evaluate_main(args) -> int:
     res["provenance"] = artifacts.provenance(
         f"adapgrasp evaluate {args.checkpoint} --data {args.data} --split {args.split}",
         info["settings"].get("profile", "?"), info["settings"].get("seed", 0), data_dir=args.data, started=started)
-    out = Path(args.out) if args.out else Path(args.checkpoint).parent / f"metrics_{args.split}.json"
+    out = Path(args.out) if args.out else Path(info["path"]).parent / f"metrics_{args.split}.json"
     fileio.write_json(out, res)
     print(f"{info['model_name']} epoch {info['epoch']} on {args.split} ({res['images']} images, "
           f"threshold {res['threshold']})")

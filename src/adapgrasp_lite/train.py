@@ -233,13 +233,21 @@ def save_checkpoint(path, obj: dict) -> None:
         torch.save(obj, tmp)
 
 
-def load_checkpoint(path) -> dict:
-    """Load one of our checkpoints with `weights_only=True`; a clear CheckpointError otherwise."""
+def resolve_checkpoint(path) -> Path:
+    """A checkpoint path as the user may write it: RUN/checkpoint.pt, RUN/checkpoint, or RUN."""
     path = Path(path)
+    if path.is_dir():
+        path = path / "checkpoint.pt"
+    elif not path.exists() and path.suffix != ".pt" and path.with_name(path.name + ".pt").exists():
+        path = path.with_name(path.name + ".pt")
     if not path.exists():
         raise FileNotFoundError(f"checkpoint {path} does not exist")
-    if path.is_dir():
-        raise CheckpointError(f"{path} is a folder; pass RUN/checkpoint.pt")
+    return path
+
+
+def load_checkpoint(path) -> dict:
+    """Load one of our checkpoints with `weights_only=True`; a clear CheckpointError otherwise."""
+    path = resolve_checkpoint(path)
     if not zipfile.is_zipfile(path):  # torch.save writes a zip archive
         raise CheckpointError(f"{path} is not a readable torch checkpoint (not a torch.save archive)")
     try:
