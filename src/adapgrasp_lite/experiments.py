@@ -119,8 +119,9 @@ def oracle_prediction(scene: dict, seed: int) -> dict:
     """The annotated grasps of every object in `scene` as a prediction dict.
 
     A control, not a detector: it separates the physics and the annotation from the model.
-    Scores are drawn uniformly in [0.5, 1) (seeded), so a score-ordered ("GAW ignored") run
-    picks annotated grasps in random order rather than in the annotation's order along the axis.
+    Scores are drawn uniformly in [0.9, 1) (seeded): a score-ordered ("GAW ignored") run picks
+    annotated grasps in random order rather than in the annotation's order along the axis, and
+    every annotated grasp passes the RELATIVE threshold (the TOP_K cut still applies, as to a detector).
     """
     from . import grasp as G
     from .synth import scene as S
@@ -130,7 +131,7 @@ def oracle_prediction(scene: dict, seed: int) -> dict:
     rows = [g for o in sc["objects"] for g in o["grasps_px"]]
     g = np.asarray(rows, dtype=np.float64).reshape(-1, 7) if rows else G.empty()
     labels = [o["category"] for o in sc["objects"] for _ in o["grasps_px"]]
-    scores = np.random.default_rng(seed + 1).uniform(0.5, 1.0, len(g))
+    scores = np.random.default_rng(seed + 1).uniform(0.9, 1.0, len(g))
     return {"grasps": g, "scores": scores, "labels": np.asarray(labels, dtype=np.int64)}
 
 
