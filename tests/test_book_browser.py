@@ -149,8 +149,10 @@ def figure_outputs(page: str) -> int:
     if not page.startswith("notebooks/") or not nb.exists():
         return 0
     cells = json.loads(nb.read_text())["cells"]
-    return sum(1 for c in cells if c["cell_type"] == "code" for o in c.get("outputs", [])
-               if any(k.startswith("image/") for k in o.get("data", {})))
+    removed = {"remove-output", "remove-cell"}  # outputs the book deliberately does not show
+    return sum(1 for c in cells if c["cell_type"] == "code"
+               and not removed & set(c.get("metadata", {}).get("tags", []))
+               for o in c.get("outputs", []) if any(k.startswith("image/") for k in o.get("data", {})))
 
 
 @pytest.mark.parametrize("page", PAGES)
