@@ -510,39 +510,49 @@ def run_hand_scenario(seed: int, detector, tests: int = 10, n_objects: int = 10,
                       world_config: WorldConfig = WorldConfig(), keep_frames: bool = False) -> dict:
     """One Table II scenario: a clutter scene and `tests` hand poses, each rendered without and with the marker.
 
+    detector: a callable (rgb, depth) -> prediction dict, or {name: callable} to run several detectors
+    on the same rendered frames (the frames do not depend on the detector).
     Per test: `fpd` the detector's best-scoring grasp lies on the hand (no marker, no protection);
     `fpd_dp` the first candidate after the safe range and depth prioritization lies on the hand;
     `wrongful_stop` the gate stopped on the frame without a marker; `stopped` the gate stopped on the
-    frame with the marker; `hand_grasp_protected` with protection the robot would still grasp the hand.
+    frame with the marker; `hand_grasp_protected` with protection the robot would still grasp the hand;
+    `marker_in_view` the marker's four corners project inside the image.
+    Returns {seed, tests, frames} for one callable, {seed, models: {name: {seed, tests}}} for a dict.
     """
     from .safety import GRASP, SafetyStrategy
 
+    dets = detector if isinstance(detector, dict) else {"_": detector}
     no_gate = SafetyStrategy(safety_config(world_config, depth_prioritization=True, aruco_gate=False))
     gate = SafetyStrategy(safety_config(world_config, depth_prioritization=True, aruco_gate=True))
-    records, frames = [], []
+    records, frames = {n: [] for n in dets}, []
     with ClutterWorld(seed, n_objects, world_config) as w:
         for t, pose in enumerate(hand_poses(HAND_SEED + seed, tests, world_config)):
             w.add_hand(pose, marker=False)
             f = w.render()
-            pred = detector(f.rgb, f.depth)
-            g = np.asarray(pred["grasps"], dtype=np.float64).reshape(-1, 7)
-            s = np.asarray(pred["scores"], dtype=np.float64).reshape(-1)
-            fpd = bool(len(g) and on_hand(f, g[int(np.argmax(s))]))
-            d0 = no_gate.decide(f.rgb, f.depth, predictions=pred)
-            fpd_dp = bool(d0.action == GRASP and on_hand(f, d0.best))
-            wrongful = gate.decide(f.rgb, f.depth, predictions=pred).reason == "marker"
             w.add_hand(pose, marker=True)
             fm = w.render()
-            dm = gate.decide(fm.rgb, fm.depth, detector=detector)
-            stopped = dm.reason == "marker"
             in_view = w.marker_in_view()
-            records.append({"marker_in_view": in_view, "missed_in_view": bool(in_view and not stopped),"test": t, "pose": [pose.x, pose.y, pose.z, pose.yaw, pose.roll, pose.pitch],
-                            "hand_pixels": int((f.mask == f.hand_id).sum()), "fpd": fpd, "fpd_dp": fpd_dp,
-                            "wrongful_stop": wrongful, "stopped": stopped, "reason": dm.reason,
-                            "hand_grasp_protected": bool(dm.action == GRASP and on_hand(fm, dm.best))})
-            if keep_frames:
-                frames.append((f, pred, d0, fm, dm))
-    return {"seed": seed, "tests": records, "frames": frames if keep_frames else None}
+            for name, det in dets.items():
+                pred = det(f.rgb, f.depth)
+                g = np.asarray(pred["grasps"], dtype=np.float64).reshape(-1, 7)
+                s = np.asarray(pred["scores"], dtype=np.float64).reshape(-1)
+                d0 = no_gate.decide(f.rgb, f.depth, predictions=pred)
+                dm = gate.decide(fm.rgb, fm.depth, detector=det)
+                stopped = dm.reason == "marker"
+                records[name].append({
+                    "test": t, "pose": [pose.x, pose.y, pose.z, pose.yaw, pose.roll, pose.pitch],
+                    "hand_pixels": int((f.mask == f.hand_id).sum()),
+                    "fpd": bool(len(g) and on_hand(f, g[int(np.argmax(s))])),
+                    "fpd_dp": bool(d0.action == GRASP and on_hand(f, d0.best)),
+                    "wrongful_stop": gate.decide(f.rgb, f.depth, predictions=pred).reason == "marker",
+                    "stopped": stopped, "reason": dm.reason, "marker_in_view": in_view,
+                    "missed_in_view": bool(in_view and not stopped),
+                    "hand_grasp_protected": bool(dm.action == GRASP and on_hand(fm, dm.best))})
+                if keep_frames:
+                    frames.append((name, f, pred, d0, fm, dm))
+    if isinstance(detector, dict):
+        return {"seed": seed, "models": {n: {"seed": seed, "tests": r} for n, r in records.items()}}
+    return {"seed": seed, "tests": records["_"], "frames": frames if keep_frames else None}
 
 
 # --- the detectors -----------------------------------------------------------------------------------
@@ -628,10 +638,15 @@ def _job(job):
     """(kind, detector or checkpoint path, seed, option, scale dict) -> result without frames.
     In a worker process the detector comes as a checkpoint path and is loaded once per worker."""
     kind, det, seed, option, sc = job
-    if not callable(det):
-        if str(det) not in _WORKER_DETECTORS:
-            _WORKER_DETECTORS[str(det)] = make_detector(det)
-        det = _WORKER_DETECTORS[str(det)]
+
+    def load(spec):
+        if callable(spec):
+            return spec
+        if str(spec) not in _WORKER_DETECTORS:
+            _WORKER_DETECTORS[str(spec)] = make_detector(spec)
+        return _WORKER_DETECTORS[str(spec)]
+
+    det = {n: load(d) for n, d in det.items()} if isinstance(det, dict) else load(det)
     if kind == "scene":
         return run_scene(seed, det, option, n_objects=sc["objects"], max_attempts=sc["attempts"])
     return run_hand_scenario(seed, det, tests=sc["tests"], n_objects=sc["objects"])
@@ -640,7 +655,9 @@ def _job(job):
 def _map(jobs, workers: int, desc: str, progress: bool):
     from tqdm import tqdm
 
-    if workers <= 1 or len(jobs) <= 1 or callable(jobs[0][1]):
+    spec = jobs[0][1] if jobs else None
+    in_process = callable(spec) or (isinstance(spec, dict) and any(callable(d) for d in spec.values()))
+    if workers <= 1 or len(jobs) <= 1 or in_process:
         return [_job(j) for j in tqdm(jobs, desc=desc, disable=not progress)]
     import multiprocessing as mp
 
@@ -714,10 +731,11 @@ def table2(detectors: dict, profile: str = "book", scenarios: int | None = None,
         sc["scenarios"] = scenarios
     seeds = [SCENE_SEED + 500 + i for i in range(sc["scenarios"])]
     out = {"scale": sc, "seeds": seeds, "models": {}}
+    specs = {n: d if callable(d) else str(d) for n, d in detectors.items()}
+    # every detector sees the same rendered frames: one job per scenario runs them all
+    res = _map([("hand", specs, s, None, sc) for s in seeds], workers, "Table II", progress)
     for name, det in detectors.items():
-        res = _map([("hand", det if callable(det) else str(det), s, None, sc) for s in seeds], workers,
-                   f"Table II {name}", progress)
-        out["models"][name] = summarize_table2(res)
+        out["models"][name] = summarize_table2([r["models"][name] for r in res])
         out["models"][name]["detector"] = getattr(det, "__name__", str(det))
     return out
 
