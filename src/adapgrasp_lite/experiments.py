@@ -655,12 +655,15 @@ def resolve_models(profile: str, model: str | None = None, need_without: bool = 
 
 
 def run_named(name: str, profile: str, model: str | None = None, trials: int | None = None, workers: int = 2,
-              progress: bool = True, categories=None, write: bool = True) -> dict:
+              progress: bool = True, categories=None, write: bool = True, baseline: str | None = None,
+              tag: str = "") -> dict:
     """Run experiment `name` (table4 | table5 | fig5 | fig6) as `adapgrasp sim NAME` does and
     return its payload; with `write`, also results/<profile>/<name>.json (provenance) and .md.
 
     `categories` restricts Table V to some category ids (the smoke profile's chapters use it; the
     payload records it). With model=ORACLE the files are named <name>-oracle.
+    `baseline` overrides the "without FGW & GAW" checkpoint of Table V and Fig. 6 (default: the
+    profile's model trained without them); `tag` is appended to the results file name.
     """
     if name not in ("table4", "table5", "fig5", "fig6"):
         raise ValueError(f"unknown AdapGrasp experiment {name!r}; choose table4, table5, fig5 or fig6")
@@ -669,7 +672,10 @@ def run_named(name: str, profile: str, model: str | None = None, trials: int | N
     n = default_trials(name, profile) if trials is None else int(trials)
     if n < 1:
         raise ValueError(f"trials must be >= 1, got {n}")
-    models = resolve_models(profile, model, need_without=name in ("table5", "fig6"), progress=progress)
+    need = name in ("table5", "fig6") and baseline is None
+    models = resolve_models(profile, model, need_without=need, progress=progress)
+    if baseline is not None:
+        models["without"] = str(baseline)
     if name == "table5":
         payload = table5(models, n, workers, seed=prof.seed, categories=categories, progress=progress)
         md = table5_markdown(payload)
@@ -683,6 +689,9 @@ def run_named(name: str, profile: str, model: str | None = None, trials: int | N
     cmd = f"adapgrasp sim {name} --profile {profile} --trials {n} --workers {workers}"
     if model is not None:
         cmd += f" --model {model}"
+    if baseline is not None:   # not a CLI option: name the library call that made the file
+        cmd = (f"python -c \"from adapgrasp_lite import experiments; experiments.run_named({name!r}, {profile!r}, "
+               f"model={model!r}, baseline={str(baseline)!r}, trials={n}, workers={workers}, tag={tag!r})\"")
     data = artifacts.dataset_dir(profile)
     meta = {"models": models, "trials_per_cell": n, "categories": None if categories is None else list(categories),
             "force_threshold_N": force_threshold(), "threshold": DEFAULT_THRESHOLD, "relative": RELATIVE,
@@ -692,7 +701,7 @@ def run_named(name: str, profile: str, model: str | None = None, trials: int | N
     payload.update(meta)
     if write:
         slim = {**payload, "trials": [_slim(r) for r in payload["trials"]]}
-        fname = name + ("-oracle" if model == ORACLE else "")   # the control never overwrites the model's
+        fname = name + ("-oracle" if model == ORACLE else "") + tag   # the control never overwrites the model's
         payload["results_file"] = str(write_results(fname, profile, slim, md))
     payload["markdown"] = md
     return payload
