@@ -79,9 +79,10 @@ def _describe_failure(path: Path, exc: Exception) -> str:
     index = getattr(exc, "cell_index", None)
     if index is None:
         return f"{path.name} failed: {ename}: {message}"
-    count = getattr(exc, "exec_count", None)
-    where = f"cell {index}" if count is None else f"cell {index} (execution count {count})"
-    return f"{path.name} failed in {where}: {ename}: {message}"
+    source = (getattr(exc, "source", "") or "").strip().splitlines()
+    first_line = f" `{source[0][:60]}`" if source else ""
+    # papermill counts cells of the executed copy, which has the injected-parameters cell
+    return f"{path.name} failed in cell {index} of the executed copy{first_line}: {ename}: {message}"
 
 
 def run_notebook(path, out, profile: str = "book", timeout: int | None = DEFAULT_TIMEOUT) -> Path:
@@ -116,7 +117,8 @@ def run_notebook(path, out, profile: str = "book", timeout: int | None = DEFAULT
                 os.replace(tmp, failed)
             if out.exists():  # an executed copy from an earlier run would now be stale
                 out.unlink()
-            raise NotebookError(_describe_failure(path, exc)) from exc
+            saved = f" (outputs up to the error: {failed})" if failed.exists() else ""
+            raise NotebookError(_describe_failure(path, exc) + saved) from exc
     return out
 
 
