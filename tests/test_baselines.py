@@ -262,3 +262,29 @@ def test_predicted_h_is_the_mean_jaw_size_of_the_training_labels():
     again.load_state_dict(det.state_dict())  # the statistic travels with the weights
     assert again.jaw_size() == pytest.approx(18.0)
     assert B.build("ggcnn", {**det.config, "h_mode": "ratio"}).jaw_size() is None
+
+
+def test_fit_to_crops_and_pads_at_the_far_edges():
+    x = torch.arange(12.0).view(1, 1, 3, 4)
+    assert torch.equal(B.nets.fit_to(x, (2, 3)), x[..., :2, :3])
+    y = B.nets.fit_to(x, (4, 6))
+    assert y.shape == (1, 1, 4, 6) and torch.equal(y[..., :3, :4], x)
+    assert torch.equal(y[..., 3, :4], x[..., 2, :]) and torch.equal(y[..., :3, 5], x[..., :, 3])
+
+
+@pytest.mark.parametrize("name", B.NAMES)
+def test_outputs_stay_aligned_with_the_input(name):
+    """Translation equivariance: shifting the input by the net's total stride shifts the maps alike
+    (interior pixels; a resized output would drift by up to the size mismatch)."""
+    torch.manual_seed(0)
+    det = B.build(name, {"input_size": [48, 64]}).eval()
+    stride = {"ggcnn": 12, "grcnn": 4, "tfgrasp": 8}[name]
+    x = torch.zeros(1, 3, 48, 100)
+    x[..., 16:32, 30:44] = torch.rand(3, 16, 14)
+    shifted = torch.roll(x, stride, dims=-1)
+    with torch.no_grad():
+        a, b = det(x), det(shifted)
+    assert a.shape[-2:] == (48, 100)
+    if name == "tfgrasp":  # global attention with absolute positions: equivariant only up to the encoding
+        return
+    assert torch.allclose(a[..., 20:80], b[..., 20 + stride:80 + stride], atol=1e-5)

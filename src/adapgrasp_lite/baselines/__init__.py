@@ -44,6 +44,9 @@ _COMMON = {
     "peak_min_distance": 2,
     "peak_threshold": 0.1,
     "max_peaks": 50,
+    # outputs cropped/padded to the input size, never resized (nets.fit_to); a key of its own so
+    # that runs of an earlier, resizing version are retrained rather than reused
+    "output_fit": "crop",
     # schedule keys read by `train.schedule_for`: AdamW with no weight decay is Adam, no clipping
     "weight_decay": 0.0,
     "clip": 0.0,

@@ -1,8 +1,9 @@
 """The three pixel-wise networks, each mapping an RGB image (B, 3, H, W) to five maps (B, 5, H, W).
 
 Output channels, in order: quality, cos 2theta, sin 2theta, width, FGW (the "-M" extra head).
-Every network ends in one 1 x 1-ish head per map, as the originals do, and its output is
-resized to the input size when the strides do not divide it exactly.
+Every network ends in one 1 x 1-ish head per map, as the originals do. When the strides do not
+divide the input size, the output is cropped (or edge-padded) at its bottom/right to the input
+size: output pixel (i, j) stays aligned with input pixel (i, j), which resizing would break.
 
 - `GGCNN`: Morrison et al. 2018, the original layer sizes (3 strided convs, 3 transposed convs).
 - `GRConvNet`: Kumra et al. 2020 (GR-ConvNet v3 layout): 9x9 conv, two stride-2 convs, 5 residual
@@ -24,6 +25,22 @@ from torch import nn
 N_MAPS = 5
 
 
+def fit_to(x: torch.Tensor, size) -> torch.Tensor:
+    """Crop (B, C, h, w) at the bottom/right, or pad it there by repeating the edge, to `size` (H, W).
+
+    A fully convolutional net's output pixel (i, j) sits over input pixel (i, j) from the top-left
+    corner on; a rounded-off stride leaves extra or missing pixels at the far edges only. (Resizing
+    instead would shift the far side by several pixels, a shift no translation-equivariant net
+    can learn to undo.)
+    """
+    h, w = int(size[0]), int(size[1])
+    x = x[..., :h, :w]
+    ph, pw = h - x.shape[-2], w - x.shape[-1]
+    if ph > 0 or pw > 0:
+        x = F.pad(x, (0, pw, 0, ph), mode="replicate")
+    return x
+
+
 class _Heads(nn.Module):
     """One conv per map (GG-CNN / GR-ConvNet's pos/cos/sin/width outputs, plus FGW)."""
 
@@ -32,10 +49,7 @@ class _Heads(nn.Module):
         self.heads = nn.ModuleList([nn.Conv2d(channels, 1, kernel_size) for _ in range(N_MAPS)])
 
     def forward(self, x, size):
-        out = torch.cat([h(x) for h in self.heads], dim=1)
-        if out.shape[-2:] != size:
-            out = F.interpolate(out, size=size, mode="bilinear", align_corners=False)
-        return out
+        return fit_to(torch.cat([h(x) for h in self.heads], dim=1), size)
 
 
 class GGCNN(nn.Module):
