@@ -288,3 +288,17 @@ def test_outputs_stay_aligned_with_the_input(name):
     if name == "tfgrasp":  # global attention with absolute positions: equivariant only up to the encoding
         return
     assert torch.allclose(a[..., 20:80], b[..., 20 + stride:80 + stride], atol=1e-5)
+
+
+def test_map_statistics_compares_prediction_and_target_on_painted_pixels():
+    det = B.build("ggcnn", {"input_size": [48, 64]})
+    with torch.no_grad():
+        for h in det.net.heads.heads:
+            h.weight.zero_()
+            h.bias.fill_(0.25)  # every map predicts 0.25 everywhere
+    st = det.map_statistics(torch.rand(2, 3, 48, 64), _batch())
+    m = det.target_maps(_batch(), (48, 64))[:, 0]
+    assert st["painted_fraction"] == pytest.approx(float((m > 0).float().mean()))
+    assert st["target_quality"] == pytest.approx(float(m[m > 0].mean()))
+    assert st["predicted_quality"] == pytest.approx(0.25) and st["predicted_background"] == pytest.approx(0.25)
+    assert st["predicted_max"] == pytest.approx(0.25)

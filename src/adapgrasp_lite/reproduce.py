@@ -382,6 +382,20 @@ def plot_pr_curves(res: dict, ax=None):
     return ax
 
 
+def quality_fit(profile: str, n_images: int = 16, seed: int = 0) -> dict:
+    """baseline -> `PixelwiseDetector.map_statistics` on the first `n_images` test images (trains what is missing)."""
+    from . import baselines, datasets, train
+
+    data = artifacts.ensure_dataset(profile, progress=False)
+    out = {}
+    for m in baselines.NAMES:
+        det = train.load_detector(checkpoint(m, profile, seed=seed, progress=False))
+        ds = datasets.AdapGraspDataset(data, "test", input_size=tuple(det.config["input_size"]))
+        images, targets = datasets.collate([ds[i] for i in range(min(n_images, len(ds)))])
+        out[m] = det.map_statistics(images, targets)
+    return out
+
+
 def example_predictions(profile: str, n_images: int = 3, seed: int = 0, threshold: float = 0.5, topk: int = 10):
     """The first `n_images` test images, their labels and each model's predictions (trains what is missing).
 

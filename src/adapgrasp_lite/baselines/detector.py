@@ -87,6 +87,27 @@ class PixelwiseDetector(nn.Module):
         return parts
 
     @torch.no_grad()
+    def map_statistics(self, images: torch.Tensor, targets) -> dict:
+        """How well the predicted quality map fits its target on a batch (a diagnostic, eval mode).
+
+        Returns plain floats: painted_fraction (share of pixels some grasp paints), target_quality
+        and predicted_quality (means over the painted pixels), predicted_background (mean over the
+        rest), predicted_max (mean over images of the highest predicted quality).
+        """
+        was_training = self.training
+        self.eval()
+        try:
+            q = self(images)[:, 0]
+        finally:
+            self.train(was_training)
+        t = self.target_maps(targets, q.shape[-2:])[:, 0].to(q.device)
+        painted = t > 0
+        mean = lambda v: float(v.mean()) if v.numel() else float("nan")
+        return {"painted_fraction": float(painted.float().mean()), "target_quality": mean(t[painted]),
+                "predicted_quality": mean(q[painted]), "predicted_background": mean(q[~painted]),
+                "predicted_max": float(q.amax(dim=(1, 2)).mean())}
+
+    @torch.no_grad()
     def predict(self, images: torch.Tensor, orig_sizes, threshold: float = 0.0, topk: int | None = None) -> list:
         """Decode each image's maps into grasps in original pixels, scores descending, labels -1."""
         was_training = self.training
