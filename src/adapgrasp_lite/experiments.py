@@ -654,6 +654,20 @@ def resolve_models(profile: str, model: str | None = None, need_without: bool = 
     return {"with": with_, "without": without}
 
 
+def checkpoint_info(path: str) -> dict:
+    """What a results file records of a detector: its epoch and training settings (profile, epochs,
+    FGW & GAW on or off, the dataset generator settings); {"oracle": True} for the control."""
+    if path == ORACLE:
+        return {"oracle": True}
+    from . import train
+
+    st = train.load_checkpoint(path)
+    s = st["settings"]
+    return {"path": str(path), "epoch": st["epoch"], "profile": s.get("profile"), "epochs": s.get("epochs"),
+            "preset": s.get("preset"), "fgw_gaw": s.get("fgw_gaw"), "dn": s.get("dn"),
+            "dataset": s.get("dataset", {}).get("settings")}
+
+
 def run_named(name: str, profile: str, model: str | None = None, trials: int | None = None, workers: int = 2,
               progress: bool = True, categories=None, write: bool = True, baseline: str | None = None,
               tag: str = "") -> dict:
@@ -693,7 +707,8 @@ def run_named(name: str, profile: str, model: str | None = None, trials: int | N
         cmd = (f"python -c \"from adapgrasp_lite import experiments; experiments.run_named({name!r}, {profile!r}, "
                f"model={model!r}, baseline={str(baseline)!r}, trials={n}, workers={workers}, tag={tag!r})\"")
     data = artifacts.dataset_dir(profile)
-    meta = {"models": models, "trials_per_cell": n, "categories": None if categories is None else list(categories),
+    meta = {"models": models, "model_info": {k: checkpoint_info(v) for k, v in models.items() if v is not None},
+            "trials_per_cell": n, "categories": None if categories is None else list(categories),
             "force_threshold_N": force_threshold(), "threshold": DEFAULT_THRESHOLD, "relative": RELATIVE,
             "top_k": TOP_K,
             "provenance": artifacts.provenance(cmd, profile, [prof.seed], data_dir=data if data.exists() else None,
