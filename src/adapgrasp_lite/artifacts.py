@@ -90,3 +90,54 @@ def provenance(command: str, profile: str, seeds, data_dir=None, started: float 
         "wall_time_s": None if started is None else round(time.time() - started, 1),
         "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
     }
+
+
+# Every checkpoint a profile's chapters ask for: (model, run-folder tag, train options). The tags
+# and options are the ones `reproduce.checkpoint`, `experiments.resolve_models` and
+# `clutter.profile_checkpoints` pass, so a prepared run is found again by them.
+PROFILE_RUNS = (
+    ("adapgrasp", "", {}),
+    ("adapgrasp", "_nodn", {"dn": False}),
+    ("adapgrasp", "-nofgwgaw", {"fgw_gaw": False}),
+    ("ggcnn", "", {}),
+    ("grcnn", "", {}),
+    ("tfgrasp", "", {}),
+)
+
+
+def _prepare_one(job) -> str:
+    """Worker: train one run with one torch thread (two single-thread runs beat one two-thread
+    run on two cores: the small convolutions don't scale and threads spin under load)."""
+    import torch
+
+    torch.set_num_threads(1)
+    profile, model, tag, opts = job
+    t = time.time()
+    ensure_checkpoint(model, profile, tag=tag, progress=False, **opts)
+    return f"{model}{tag}: ready in {time.time() - t:.0f} s"
+
+
+def prepare(profile: str, jobs: int = 2) -> None:
+    """Generate the profile's dataset, then train all of `PROFILE_RUNS` in `jobs` processes.
+
+    Finished runs are reused, so this is cheap when everything exists; the chapters then only
+    evaluate. Runs the longest jobs (AdapGraspNet) first so the pool ends together.
+    """
+    import multiprocessing as mp
+
+    ensure_dataset(profile, progress=False)
+    todo = [(profile, m, tag, opts) for m, tag, opts in PROFILE_RUNS]
+    if jobs <= 1:
+        for job in todo:
+            print(_prepare_one(job), flush=True)
+        return
+    with mp.get_context("spawn").Pool(jobs, maxtasksperchild=1) as pool:
+        for line in pool.imap_unordered(_prepare_one, todo):
+            print(line, flush=True)
+
+
+def prepare_main(args) -> int:
+    t = time.time()
+    prepare(args.profile, jobs=args.jobs)
+    print(f"prepare ({args.profile}): all checkpoints ready in {time.time() - t:.0f} s")
+    return 0

@@ -83,6 +83,10 @@ def build_parser() -> argparse.ArgumentParser:
     sm.set_defaults(func=_call("experiments:main"))
 
     # --- book ---------------------------------------------------------------
+    pp = sub.add_parser("prepare", help="generate the profile's dataset and train every checkpoint the chapters use")
+    pp.add_argument("--profile", default="book")
+    pp.add_argument("--jobs", type=int, default=2, help="training processes (one torch thread each)")
+    pp.set_defaults(func=_call("artifacts:prepare_main"))
     nb = sub.add_parser("notebooks", help="execute every notebook with papermill into a build folder")
     nb.add_argument("--profile", default="book")
     nb.add_argument("--out", default="build/notebooks")
