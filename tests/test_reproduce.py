@@ -151,3 +151,15 @@ def test_table2_keeps_the_precision_recall_curve(home):
     assert pr["recall"][i] * 100 == pytest.approx(res["rows"][0]["ours"]["recall"]["mean"])
     ax = reproduce.plot_pr_curves(res)
     assert len(ax.get_lines()) == 2 * len(res["rows"])  # a curve and its 0.5 dot per model
+
+
+def test_sim_experiments_are_reachable_from_reproduce(monkeypatch):
+    """`adapgrasp reproduce table5 --profile smoke` hands over to `adapgrasp sim table5` unchanged."""
+    from adapgrasp_lite import cli, experiments
+
+    calls = []
+    monkeypatch.setattr(experiments, "main", lambda a: calls.append((a.experiment, a.profile, a.model)) or 0)
+    for name in reproduce.SIM_EXPERIMENTS:
+        assert cli.main(["reproduce", name, "--profile", "smoke"]) == 0
+    assert calls == [(n, "smoke", None) for n in reproduce.SIM_EXPERIMENTS]
+    assert set(reproduce.SIM_EXPERIMENTS) <= set(experiments.EXPERIMENTS)

@@ -70,13 +70,15 @@ def build_parser() -> argparse.ArgumentParser:
 
     # --- reproduction -------------------------------------------------------
     r = sub.add_parser("reproduce", help="reproduce the papers' tables")
-    r.add_argument("table", help="table1 | table2 | table3 | all")
+    r.add_argument("table", help="table1 | table2 | table3 | all (Tables I-III), or a sim experiment: "
+                   "table4 | table5 | fig5 | fig6 | safety-table1 | safety-table2")
     r.add_argument("--profile", default="book")
     r.add_argument("--seeds", type=int, default=1)
     r.set_defaults(func=_call("reproduce:main"))
     sm = sub.add_parser("sim", help="simulated robot experiments")
     sm.add_argument("experiment", help="table4 | table5 | fig5 | fig6 | safety-table1 | safety-table2")
-    sm.add_argument("--model", default=None, help="checkpoint (default: the profile's trained model)")
+    sm.add_argument("--model", default=None, help="checkpoint (default: the profile's trained model), "
+                    "or 'oracle' to use the scene's own annotation as the detector (control)")
     sm.add_argument("--profile", default="book")
     sm.add_argument("--trials", type=int, default=None)
     sm.add_argument("--workers", type=int, default=2)

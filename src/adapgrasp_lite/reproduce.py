@@ -307,11 +307,23 @@ def run(tables=TABLES, profile: str = "book", seeds: int = 1, progress: bool = T
     return out
 
 
+# The simulated robot experiments, reachable from `reproduce` too: `adapgrasp reproduce table5`
+# is `adapgrasp sim table5` with the profile's checkpoints (not part of `all`, which is Tables I-III).
+SIM_EXPERIMENTS = ("table4", "table5", "fig5", "fig6", "safety-table1", "safety-table2")
+
+
 def main(args) -> int:
-    """`adapgrasp reproduce TABLE --profile P --seeds N`."""
+    """`adapgrasp reproduce TABLE --profile P --seeds N`; TABLE may also name a simulated experiment."""
     from .train import CheckpointError
 
     table = args.table
+    if table in SIM_EXPERIMENTS:
+        import argparse
+
+        from . import experiments
+
+        return experiments.main(argparse.Namespace(experiment=table, model=None, profile=args.profile,
+                                                   trials=None, workers=2))
     if table != "all" and table not in TABLES:
         print(f"error: unknown table {table!r}; choose one of {', '.join(TABLES)} or all", file=sys.stderr)
         return 2
