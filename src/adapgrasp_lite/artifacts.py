@@ -92,13 +92,17 @@ def provenance(command: str, profile: str, seeds, data_dir=None, started: float 
     }
 
 
+# Run-folder tags of the ablation arms, shared by `reproduce`, `experiments` and `prepare`.
+NO_DN_TAG = "_nodn"          # AdapGraspNet without grasp noise queries (Table III)
+NO_FGW_GAW_TAG = "-nofgwgaw"  # AdapGraspNet trained on rectangles only (Table V baseline)
+
 # Every checkpoint a profile's chapters ask for: (model, run-folder tag, train options). The tags
 # and options are the ones `reproduce.checkpoint`, `experiments.resolve_models` and
 # `clutter.profile_checkpoints` pass, so a prepared run is found again by them.
 PROFILE_RUNS = (
     ("adapgrasp", "", {}),
-    ("adapgrasp", "_nodn", {"dn": False}),
-    ("adapgrasp", "-nofgwgaw", {"fgw_gaw": False}),
+    ("adapgrasp", NO_DN_TAG, {"dn": False}),
+    ("adapgrasp", NO_FGW_GAW_TAG, {"fgw_gaw": False}),
     ("ggcnn", "", {}),
     ("grcnn", "", {}),
     ("tfgrasp", "", {}),

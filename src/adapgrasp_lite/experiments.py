@@ -649,7 +649,7 @@ def resolve_models(profile: str, model: str | None = None, need_without: bool = 
         with_ = str(model)
     without = None
     if need_without:
-        without = str(artifacts.ensure_checkpoint("adapgrasp", profile, tag="-nofgwgaw", fgw_gaw=False,
+        without = str(artifacts.ensure_checkpoint("adapgrasp", profile, tag=artifacts.NO_FGW_GAW_TAG, fgw_gaw=False,
                                                   progress=progress))
     return {"with": with_, "without": without}
 

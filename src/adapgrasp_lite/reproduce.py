@@ -69,7 +69,7 @@ def results_dir(profile: str) -> Path:
 
 def run_tag(seed: int = 0, dn: bool = True) -> str:
     """Run-folder suffix: '' for seed 0 with noise queries (the run chapter 07 shares), '_nodn', '_seedN'."""
-    return ("" if dn else "_nodn") + ("" if seed == 0 else f"_seed{seed}")
+    return ("" if dn else artifacts.NO_DN_TAG) + ("" if seed == 0 else f"_seed{seed}")
 
 
 def checkpoint(model: str, profile: str, seed: int = 0, dn: bool = True, progress: bool = True) -> Path:
