@@ -302,3 +302,30 @@ def test_map_statistics_compares_prediction_and_target_on_painted_pixels():
     assert st["target_quality"] == pytest.approx(float(m[m > 0].mean()))
     assert st["predicted_quality"] == pytest.approx(0.25) and st["predicted_background"] == pytest.approx(0.25)
     assert st["predicted_max"] == pytest.approx(0.25)
+
+
+def test_painted_weighting_balances_quality_and_ignores_background_maps():
+    from adapgrasp_lite.baselines.detector import painted_losses
+
+    target = torch.zeros(1, 5, 2, 2)
+    target[0, :, 0, 0] = torch.tensor([0.875, 1.0, 0.0, 0.3, 0.2])    # one painted pixel
+    pred = torch.zeros(1, 5, 2, 2)
+    pred[0, 0] = torch.tensor([[0.375, 0.1], [0.2, 0.3]])             # quality
+    pred[0, 1:, 1, 1] = 5.0                                            # junk where nothing is painted
+    mse = torch.nn.functional.mse_loss
+    out = painted_losses(pred, target, mse)
+    # quality: half the painted mean (0.5^2) + half the background mean ((0.01 + 0.04 + 0.09) / 3)
+    assert float(out["loss_quality"]) == pytest.approx(0.5 * 0.25 + 0.5 * 0.14 / 3)
+    # the other maps only at the painted pixel: (0 - 1)^2, 0, 0.3^2, 0.2^2; the junk is ignored
+    assert [float(out[f"loss_{k}"]) for k in ("cos", "sin", "width", "fgw")] == pytest.approx([1.0, 0.0, 0.09, 0.04])
+    # a batch with nothing painted: only the background quality term, the rest 0 (and in the graph)
+    empty = painted_losses(pred.requires_grad_(), torch.zeros_like(target), mse)
+    assert float(empty["loss_quality"]) == pytest.approx(0.5 * float((pred[0, 0] ** 2).mean()))
+    assert float(empty["loss_width"]) == 0.0
+    sum(empty.values()).backward()
+
+
+def test_loss_weighting_is_checked():
+    with pytest.raises(ValueError, match="loss_weighting"):
+        B.build("ggcnn", {"loss_weighting": "some"})
+    assert B.default_config("grcnn")["loss_weighting"] == "painted"

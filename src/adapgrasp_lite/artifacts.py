@@ -49,13 +49,146 @@ def run_dir(model: str, profile: str, tag: str = "") -> Path:
     return home() / "runs" / profile / f"{model}{tag}"
 
 
-def ensure_checkpoint(model: str, profile: str, tag: str = "", progress: bool = True, **train_options) -> Path:
-    """Train `model` on the profile's dataset unless `runs/<profile>/<model><tag>/` holds a finished run."""
+# Profiles whose checkpoints are trained once and committed under runs/<profile>/ (model weights,
+# log.jsonl, run.json): the chapters and CI evaluate them and never train them.
+SHIPPED_PROFILES = ("book",)
+# Shipped weights are stored in half precision when evaluating them moves no val metric by more
+# than this (`ship_run` measures it and keeps full precision otherwise).
+HALF_TOLERANCE = 1e-3
+
+
+class ShippedCheckpointError(RuntimeError):
+    """A shipped checkpoint is missing or was trained with other settings than the code would use."""
+
+
+def retrain_command(profile: str) -> str:
+    return f"adapgrasp prepare --profile {profile} --train"
+
+
+def verify_shipped(model: str, profile: str, tag: str = "", **train_options) -> Path:
+    """The shipped `runs/<profile>/<model><tag>/checkpoint.pt`, checked against what this code would train.
+
+    Raises ShippedCheckpointError naming the file, the first differing settings and the command
+    that retrains it, before any expensive work. Needs the profile's dataset (its settings are
+    part of a run's settings).
+    """
+    from . import train
+
+    path = run_dir(model, profile, tag) / "checkpoint.pt"
+    if not path.exists():
+        raise ShippedCheckpointError(f"{path} is missing: the {profile!r} profile's checkpoints are shipped with "
+                                     f"the repository; restore runs/{profile}/ from git or retrain with "
+                                     f"`{retrain_command(profile)}`")
+    ck = train.load_checkpoint(path)
+    want = train.run_settings(model, dataset_dir(profile), profile=profile, **train_options)
+    diff = train._settings_diff(ck["settings"], want)
+    if diff:
+        raise ShippedCheckpointError(f"{path} was trained with other settings than this code would use "
+                                     f"({'; '.join(diff[:3])}); retrain with `{retrain_command(profile)}` "
+                                     f"and commit runs/{profile}/")
+    if ck["epoch"] < want["epochs"]:
+        raise ShippedCheckpointError(f"{path} holds epoch {ck['epoch']} of {want['epochs']}: an unfinished run; "
+                                     f"finish it with `{retrain_command(profile)}`")
+    return path
+
+
+def ensure_checkpoint(model: str, profile: str, tag: str = "", progress: bool = True, train_missing=None,
+                      **train_options) -> Path:
+    """The finished run `runs/<profile>/<model><tag>/checkpoint.pt` of `model` on the profile's dataset.
+
+    A shipped profile's run (`SHIPPED_PROFILES`) is verified, not trained (`verify_shipped`);
+    any other profile's run is trained unless a finished one with the same settings exists.
+    `train_missing=True` trains a shipped profile's run too (`adapgrasp prepare --train`).
+    """
     from . import train
 
     data = ensure_dataset(profile, progress=progress)
+    if train_missing is None:
+        train_missing = profile not in SHIPPED_PROFILES
+    if not train_missing:
+        return verify_shipped(model, profile, tag, **train_options)
     return Path(train.train(model=model, data=data, out=run_dir(model, profile, tag), profile=profile,
                             progress=progress, **train_options))
+
+
+def _half(state: dict) -> dict:
+    """float32 tensors -> float16; every other tensor (int counters, float64 sums) unchanged."""
+    import torch
+
+    return {k: (v.half() if v.dtype == torch.float32 else v) for k, v in state.items()}
+
+
+def _val_metrics_of(ck: dict, data) -> dict:
+    from . import evaluate, train
+
+    det = train.detector_from_checkpoint(ck).eval()
+    res = evaluate.evaluate(det, data, "val", pr_curve=False)
+    from .evaluate import METRIC_KEYS
+
+    return {k: res[k] for k in METRIC_KEYS if k in res}
+
+
+def _metric_gap(a: dict, b: dict) -> float:
+    import math
+
+    gaps = [abs(a[k] - b[k]) for k in a if k in b and isinstance(a[k], (int, float)) and isinstance(b[k], (int, float))
+            and not (math.isnan(a[k]) and math.isnan(b[k]))]
+    return max(gaps, default=0.0)
+
+
+def ship_run(run: Path, data, threads: int = 1, wall_s: float | None = None) -> dict:
+    """Turn a finished run folder into what the repository ships; returns its run.json record.
+
+    Every `checkpoint*.pt` is rewritten model-only (no optimiser or RNG state), in half precision
+    when that keeps every val metric within HALF_TOLERANCE of full precision (measured here, per
+    file), else in full precision. `run.json` records the machine, threads, training time, the
+    commit and, per file, the precision and the measured metric gap.
+    """
+    import json
+    import platform
+
+    import torch
+
+    from . import train
+
+    run = Path(run)
+    final = train.load_checkpoint(run / "checkpoint.pt")
+    history = final.get("history", [])
+    files = {}
+    for f in sorted(run.glob("checkpoint*.pt")):
+        ck = train.load_checkpoint(f)
+        if ck["epoch"] < final["settings"]["epochs"] and f.name == "checkpoint.pt":
+            raise ShippedCheckpointError(f"{f}: epoch {ck['epoch']} of {final['settings']['epochs']}; "
+                                         f"only finished runs are shipped")
+        slim = {k: ck[k] for k in ("format", "version", "model_name", "config", "settings", "epoch", "model")}
+        slim["history"] = ck.get("history", [])
+        if any(v.dtype == torch.float16 for v in ck["model"].values()):
+            files[f.name] = {"precision": "float16", "metric_gap": None, "note": "already shipped"}
+            continue
+        full = _val_metrics_of(slim, data)
+        half = {**slim, "model": _half(slim["model"])}
+        gap = _metric_gap(full, _val_metrics_of(half, data))
+        keep = half if gap <= HALF_TOLERANCE else slim
+        train.save_checkpoint(f, keep)
+        files[f.name] = {"precision": "float16" if keep is half else "float32", "metric_gap": gap}
+    cpu = ""
+    try:
+        cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
+    except (OSError, StopIteration):
+        cpu = platform.processor()
+    train_s = sum(float(r.get("epoch_time_s", 0.0)) for r in history)
+    record = {
+        "run": str(run.relative_to(home())) if run.is_relative_to(home()) else str(run),
+        "machine": {"cpu": cpu, "cores": os.cpu_count(), "platform": platform.platform()},
+        "threads": threads, "epochs": final["epoch"],
+        "train_time_s": round(train_s, 1), "wall_time_s": None if wall_s is None else round(wall_s, 1),
+        "cpu_hours": round(train_s * threads / 3600.0, 3),
+        "git_commit": git_commit(), "files": files,
+    }
+    from . import fileio
+
+    fileio.write_text(run / "run.json", json.dumps(record, indent=1, sort_keys=True) + "\n")
+    return record
 
 
 def git_commit() -> str:
@@ -111,26 +244,45 @@ PROFILE_RUNS = (
 
 def _prepare_one(job) -> str:
     """Worker: train one run with one torch thread (two single-thread runs beat one two-thread
-    run on two cores: the small convolutions don't scale and threads spin under load)."""
+    run on two cores: the small convolutions don't scale and threads spin under load), then, for a
+    shipped profile, slim it into what the repository ships (`ship_run`)."""
     import torch
 
     torch.set_num_threads(1)
     profile, model, tag, opts = job
     t = time.time()
-    ensure_checkpoint(model, profile, tag=tag, progress=False, **opts)
+    ensure_checkpoint(model, profile, tag=tag, progress=False, train_missing=True, **opts)
+    if profile in SHIPPED_PROFILES:
+        ship_run(run_dir(model, profile, tag), dataset_dir(profile), threads=1, wall_s=time.time() - t)
     return f"{model}{tag}: ready in {time.time() - t:.0f} s"
 
 
-def prepare(profile: str, jobs: int = 2) -> None:
-    """Generate the profile's dataset, then train all of `PROFILE_RUNS` in `jobs` processes.
+def run_names() -> list[str]:
+    """The run-folder names of `PROFILE_RUNS` (adapgrasp, adapgrasp_nodn, ...)."""
+    return [m + tag for m, tag, _ in PROFILE_RUNS]
 
-    Finished runs are reused, so this is cheap when everything exists; the chapters then only
-    evaluate. Runs the longest jobs (AdapGraspNet) first so the pool ends together.
+
+def prepare(profile: str, jobs: int = 2, train: bool = False, only=None) -> None:
+    """Generate the profile's dataset, then make every run of `PROFILE_RUNS` ready.
+
+    A shipped profile's runs are verified against what the code would train (seconds; an error
+    names the retraining command); with `train=True`, or for any other profile, missing runs are
+    trained in `jobs` single-thread processes and finished runs reused. Runs the longest jobs
+    (AdapGraspNet) first so the pool ends together. `only` restricts to these run names.
     """
     import multiprocessing as mp
 
+    names = run_names()
+    bad = sorted(set(only or ()) - set(names))
+    if bad:
+        raise ValueError(f"unknown run name(s) {', '.join(bad)}; choose from {', '.join(names)}")
     ensure_dataset(profile, progress=False)
-    todo = [(profile, m, tag, opts) for m, tag, opts in PROFILE_RUNS]
+    todo = [(profile, m, tag, opts) for m, tag, opts in PROFILE_RUNS if not only or m + tag in only]
+    if profile in SHIPPED_PROFILES and not train:
+        for _, m, tag, opts in todo:
+            path = verify_shipped(m, profile, tag, **opts)
+            print(f"{m}{tag}: shipped checkpoint {path.relative_to(home())} matches the code", flush=True)
+        return
     if jobs <= 1:
         for job in todo:
             print(_prepare_one(job), flush=True)
@@ -142,6 +294,10 @@ def prepare(profile: str, jobs: int = 2) -> None:
 
 def prepare_main(args) -> int:
     t = time.time()
-    prepare(args.profile, jobs=args.jobs)
+    try:
+        prepare(args.profile, jobs=args.jobs, train=args.train, only=args.only)
+    except (ShippedCheckpointError, ValueError) as e:
+        print(f"error: {e}", file=__import__("sys").stderr)
+        return 1
     print(f"prepare ({args.profile}): all checkpoints ready in {time.time() - t:.0f} s")
     return 0

@@ -85,9 +85,14 @@ def build_parser() -> argparse.ArgumentParser:
     sm.set_defaults(func=_call("experiments:main"))
 
     # --- book ---------------------------------------------------------------
-    pp = sub.add_parser("prepare", help="generate the profile's dataset and train every checkpoint the chapters use")
+    pp = sub.add_parser("prepare", help="generate the profile's dataset and make every checkpoint the chapters use ready "
+                        "(shipped profiles: verify; --train: train what is missing)")
     pp.add_argument("--profile", default="book")
     pp.add_argument("--jobs", type=int, default=2, help="training processes (one torch thread each)")
+    pp.add_argument("--train", action="store_true", help="train the runs a shipped profile (book) lacks, "
+                    "then slim them for committing; without it a shipped profile's checkpoints are only verified")
+    pp.add_argument("--only", nargs="*", default=None, help="run names (adapgrasp, adapgrasp_nodn, "
+                    "adapgrasp-nofgwgaw, ggcnn, grcnn, tfgrasp)")
     pp.set_defaults(func=_call("artifacts:prepare_main"))
     nb = sub.add_parser("notebooks", help="execute every notebook with papermill into a build folder")
     nb.add_argument("--profile", default="book")

@@ -23,7 +23,7 @@ class Profile:
 
 PROFILES = {
     "smoke": Profile("smoke", images=24, epochs=1, sim_trials=1),
-    "book": Profile("book", images=600, epochs=12, sim_trials=10),
+    "book": Profile("book", images=600, epochs=70, sim_trials=10),
     "paper": Profile("paper", images=3000, epochs=50, sim_trials=10),
 }
 

@@ -89,11 +89,19 @@ SCHEDULES = {
     # lr (a 1e-5 lr leaves a random backbone random), a few hundred steps need a higher lr, and
     # the decay comes late (75 % of the epochs) because a short run is still far from converged
     # at 40 %.
-    "cpu": Schedule(lr=4e-4, lr_backbone=4e-4, batch_size=8, drop_at=0.75),
+    # Batch 4 rather than 8: the convergence probes (chapter "Training on a CPU") show that
+    # optimiser steps, not images, are what the small model is short of; batch 4 runs 2.65
+    # steps/s against batch 8's 1.97 on one core (10.6 vs 15.8 img/s).
+    "cpu": Schedule(lr=4e-4, lr_backbone=4e-4, batch_size=4, drop_at=0.75),
     # GG-CNN-M / GR-CNN-M / TF-Grasp-M: trained from scratch, same optimiser and decay rule.
     "baseline": Schedule(lr=1e-3, lr_backbone=1e-3, batch_size=8),
 }
 
+
+# The loss of each of the first STEP_LOSSES optimiser steps is kept in the first log row
+# ("step_losses"): a test retrains those steps from the recorded seed and compares, the proof
+# that a shipped checkpoint comes from this code.
+STEP_LOSSES = 32
 
 SCHEDULE_KEYS = tuple(f.name for f in dataclasses.fields(Schedule))
 
@@ -425,15 +433,42 @@ def snapshot_epochs(epochs: int) -> list[int]:
     return sorted({max(1, int(round(f * epochs))) for f in SNAPSHOT_FRACTIONS})
 
 
+def run_settings(model: str, data, config="cpu", profile: str = "book", epochs: int | None = None, seed: int = 0,
+                 dn: bool = True, fgw_gaw: bool = True, world: int = 1) -> dict:
+    """The settings a run of `train` with these arguments records (plain JSON data).
+
+    Two runs with equal settings train the same weights; a checkpoint whose recorded settings
+    differ from these was made by other code or options (`artifacts.verify_shipped`).
+    """
+    prof = profiles.get(profile)
+    epochs = int(prof.epochs if epochs is None else epochs)
+    if epochs < 1:
+        raise ValueError(f"epochs must be >= 1, got {epochs}")
+    preset, cfg = resolve_config(model, config)
+    cfg = _apply_dn(model, cfg, dn)
+    sched = schedule_for(model, preset, cfg)
+    from . import artifacts
+
+    return _jsonable({
+        "model": model, "config": cfg, "preset": preset, "profile": profile, "epochs": epochs,
+        "seed": seed, "dn": dn, "fgw_gaw": fgw_gaw, "schedule": dataclasses.asdict(sched),
+        "dataset": artifacts.dataset_settings(data), "world_size": world, "hflip": True,
+    })
+
+
 def train(model: str = "adapgrasp", data=None, out=None, config="cpu", profile: str = "book",
           epochs: int | None = None, seed: int = 0, resume: bool = False, dn: bool = True,
-          fgw_gaw: bool = True, progress: bool = True, eval_every: int = 1) -> Path:
+          fgw_gaw: bool = True, progress: bool = True, eval_every: int = 1, max_steps: int | None = None):
     """Train `model` on the dataset folder `data` into the run folder `out`; return the final checkpoint.
 
     `config` is a preset name ("cpu" | "paper"), a config dict or a JSON file; `profile` sets the
     number of epochs (`profiles.get(profile).epochs`, overridden by `epochs`). If `out` holds a
     finished run with the same settings it is returned at once; `resume=True` continues from
     `out/checkpoint.pt`. Under torchrun every process calls this; only rank 0 writes.
+
+    `max_steps=N` (the reproducibility check of shipped runs) trains only the first N optimiser
+    steps of epoch 1 in memory, writes nothing, and returns that epoch's log row, whose
+    "step_losses" are the losses of those steps.
     """
     from tqdm import tqdm
 
@@ -442,22 +477,11 @@ def train(model: str = "adapgrasp", data=None, out=None, config="cpu", profile: 
     data, out = Path(data), Path(out)
     if not data.exists():
         raise FileNotFoundError(f"dataset folder {data} does not exist")
-    prof = profiles.get(profile)
-    epochs = int(prof.epochs if epochs is None else epochs)
-    if epochs < 1:
-        raise ValueError(f"epochs must be >= 1, got {epochs}")
-    preset, cfg = resolve_config(model, config)
-    cfg = _apply_dn(model, cfg, dn)
-    sched = schedule_for(model, preset, cfg)
-
+    settings = run_settings(model, data, config=config, profile=profile, epochs=epochs, seed=seed, dn=dn,
+                            fgw_gaw=fgw_gaw, world=int(os.environ.get("WORLD_SIZE", "1")))
+    epochs, preset, cfg = settings["epochs"], settings["preset"], settings["config"]
+    sched = Schedule(**settings["schedule"])
     rank, world, device = _dist_setup()
-    from . import artifacts
-
-    settings = _jsonable({
-        "model": model, "config": cfg, "preset": preset, "profile": profile, "epochs": epochs,
-        "seed": seed, "dn": dn, "fgw_gaw": fgw_gaw, "schedule": dataclasses.asdict(sched),
-        "dataset": artifacts.dataset_settings(data), "world_size": world, "hflip": True,
-    })
     final = out / "checkpoint.pt"
 
     # A run with the same settings is finished (return it) or continued: continuing ends
@@ -465,7 +489,10 @@ def train(model: str = "adapgrasp", data=None, out=None, config="cpu", profile: 
     # `resume=True` insists on continuing; a run of other settings is then an error, while without
     # it the folder is trained anew (the book's cache after a preset changed).
     start_epoch, history, ck = 0, [], None
-    if final.exists():
+    if max_steps is not None:
+        if max_steps < 1:
+            raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+    elif final.exists():
         ck = load_checkpoint(final)
         diff = _settings_diff(ck["settings"], settings)
         if diff and resume:
@@ -517,7 +544,10 @@ def train(model: str = "adapgrasp", data=None, out=None, config="cpu", profile: 
         _set_lr(opt, sched, epoch, epochs)
         detector.train()
         sums, n_seen, t0 = {}, 0, time.perf_counter()
-        for images, targets in loader:
+        step_losses = [] if epoch == 0 else None
+        for step, (images, targets) in enumerate(loader):
+            if max_steps is not None and step >= max_steps:
+                break
             images = images.to(device)
             losses = net(images, _to_device(targets, device))
             loss = losses["loss"]
@@ -528,6 +558,8 @@ def train(model: str = "adapgrasp", data=None, out=None, config="cpu", profile: 
             if sched.clip > 0:
                 torch.nn.utils.clip_grad_norm_(detector.parameters(), sched.clip)
             opt.step()
+            if step_losses is not None and len(step_losses) < STEP_LOSSES:
+                step_losses.append(float(loss.detach()))
             b = images.shape[0]
             n_seen += b
             for k, v in losses.items():
@@ -544,6 +576,11 @@ def train(model: str = "adapgrasp", data=None, out=None, config="cpu", profile: 
                "lr_backbone": next((g["lr"] for g in opt.param_groups if g.get("name") == "backbone"), None),
                **{k: v / max(n_seen, 1) for k, v in sorted(sums.items())},
                "epoch_time_s": round(dt, 3), "images_per_s": round(n_seen / dt, 2) if dt > 0 else None}
+        if step_losses is not None:
+            row["step_losses"] = step_losses
+        if max_steps is not None:
+            bar.close()
+            return row
         if rank == 0:
             if eval_every and ((epoch + 1) % eval_every == 0 or epoch + 1 == epochs):
                 row["val"] = _val_metrics(detector, data, input_size)

@@ -19,8 +19,14 @@ Choices shared by the three (stated in chapter 08):
 - optimiser (read by `train.schedule_for` from the keys lr, batch_size, weight_decay, clip): Adam
   (AdamW without weight decay), no gradient clipping, batch 8, lr 1e-3 for GG-CNN and GR-ConvNet
   (their papers), 1e-4 for the transformer (the rate of AdapGraspNet's transformer: a transformer
-  trained from scratch is unstable at 1e-3); the lr decay rule is the one AdapGraspNet uses
+  trained from scratch is unstable at 1e-3, and 1e-4 left it far from fitting in the book's
+  schedule: 5e-4); the lr decay rule is the one AdapGraspNet uses
   (x0.1 after 40% of the epochs), so every model shares data, epochs and schedule shape.
+- loss weighting "painted" (`detector.painted_losses`): the quality loss balanced between the
+  ~1.25 % painted pixels and the rest, the other maps on painted pixels only. With the
+  originals' mean over all pixels ("pixel", still available) the quality on painted pixels
+  stayed at 0.04-0.16 against a target of 0.51 after the book's training; on a 40-image probe
+  "painted" brings GR-CNN-M to 0.43 in 150 steps.
 """
 from __future__ import annotations
 
@@ -47,6 +53,9 @@ _COMMON = {
     # outputs cropped/padded to the input size, never resized (nets.fit_to); a key of its own so
     # that runs of an earlier, resizing version are retrained rather than reused
     "output_fit": "crop",
+    # the quality loss balanced between painted and unpainted pixels, the other maps on painted
+    # pixels only (`detector.painted_losses`); "pixel" is the originals' mean over all pixels
+    "loss_weighting": "painted",
     # schedule keys read by `train.schedule_for`: AdamW with no weight decay is Adam, no clipping
     "weight_decay": 0.0,
     "clip": 0.0,
@@ -56,7 +65,7 @@ _DEFAULTS = {
     "ggcnn": {"filters": [32, 16, 8, 8, 16, 32], "loss": "mse", "lr": 1e-3, "batch_size": 8},
     "grcnn": {"channels": 8, "n_res": 5, "loss": "smooth_l1", "lr": 1e-3, "batch_size": 8},
     "tfgrasp": {"channels": 8, "dim": 64, "depth": 2, "heads": 4, "patch": 2, "loss": "smooth_l1",
-                "lr": 1e-4, "batch_size": 8},
+                "lr": 5e-4, "batch_size": 8},
 }
 
 

@@ -17,10 +17,40 @@ from . import nets
 LOSSES = {"mse": F.mse_loss, "smooth_l1": F.smooth_l1_loss}
 
 
+WEIGHTINGS = ("pixel", "painted")
+
+
+def painted_losses(pred: torch.Tensor, target: torch.Tensor, fn) -> dict:
+    """The "painted" loss weighting: pred, target (B, 5, H, W) in `maps.MAP_NAMES` order.
+
+    The GG-CNN lineage averages every map's loss over all pixels ("pixel"). On AdapGrasp-Sim at
+    120 x 160 only ~1.25 % of the pixels are painted, so that mean is ~99 % background: the
+    quality map learns "0 everywhere" first and its painted pixels stay at 0.04-0.16 against a
+    target of 0.51 (chapter 08). Here the quality loss is half the mean over the painted pixels
+    (target > 0; every GAW level is > 0) and half the mean over the rest, and the angle, width
+    and FGW maps, which mean nothing where no grasp is painted, are averaged over the painted
+    pixels only (0 for a batch with none). Returns {loss_<map>: scalar}.
+    """
+    painted = target[:, 0] > 0                                   # (B, H, W)
+    n_pos = painted.sum()
+
+    def masked_mean(j, mask):
+        n = mask.sum()
+        if int(n) == 0:
+            return pred[:, j].sum() * 0.0  # keeps the graph (DistributedDataParallel)
+        return fn(pred[:, j][mask], target[:, j][mask], reduction="sum") / n
+
+    out = {"loss_quality": 0.5 * masked_mean(0, painted) + 0.5 * masked_mean(0, ~painted)}
+    for j, k in enumerate(M.MAP_NAMES[1:], start=1):
+        out[f"loss_{k}"] = masked_mean(j, painted) if int(n_pos) else pred[:, j].sum() * 0.0
+    return out
+
+
 class PixelwiseDetector(nn.Module):
     """Wraps `net` (images (B, 3, H, W) -> maps (B, 5, H, W)) with label conversion and decoding.
 
-    config keys used here: input_size [H, W], loss ("mse" | "smooth_l1"), max_width (pixels of
+    config keys used here: input_size [H, W], loss ("mse" | "smooth_l1"), loss_weighting
+    ("pixel": every pixel alike, the originals; "painted": see `painted_losses`), max_width (pixels of
     the original image that map to 1.0 in the width/FGW maps), h_mode, h_ratio, quality_sigma,
     angle_sigma, width_sigma, peak_min_distance (map pixels), peak_threshold, max_peaks.
 
@@ -34,6 +64,9 @@ class PixelwiseDetector(nn.Module):
         super().__init__()
         if config.get("loss") not in LOSSES:
             raise ValueError(f"config['loss'] must be one of {sorted(LOSSES)}, got {config.get('loss')!r}")
+        if config.get("loss_weighting", "pixel") not in WEIGHTINGS:
+            raise ValueError(f"config['loss_weighting'] must be one of {list(WEIGHTINGS)}, "
+                             f"got {config.get('loss_weighting')!r}")
         if config.get("h_mode", "train_mean") not in ("train_mean", "ratio"):
             raise ValueError(f"config['h_mode'] must be 'train_mean' or 'ratio', got {config.get('h_mode')!r}")
         self.net = net
@@ -82,7 +115,10 @@ class PixelwiseDetector(nn.Module):
                     self.h_sum += t["grasps"][:, 3].double().sum().to(self.h_sum.device)
                     self.h_count += float(len(t["grasps"]))
         fn = LOSSES[self.config["loss"]]
-        parts = {f"loss_{k}": fn(pred[:, j], target[:, j]) for j, k in enumerate(M.MAP_NAMES)}
+        if self.config.get("loss_weighting", "pixel") == "pixel":
+            parts = {f"loss_{k}": fn(pred[:, j], target[:, j]) for j, k in enumerate(M.MAP_NAMES)}
+        else:
+            parts = painted_losses(pred, target, fn)
         parts["loss"] = sum(parts.values())
         return parts
 

@@ -1,0 +1,173 @@
+"""Shipped checkpoints (`artifacts.ship_run`, `verify_shipped`, `prepare`) and the book's own runs.
+
+The first tests use the test-only tiny detector on a tiny dataset; the last ones check the
+committed `runs/book/` runs: every one matches the settings this code would train, its first
+optimiser steps retrain to the recorded losses (the proof that the weights come from this code),
+half precision moved no val metric by more than 1e-3, and all of them fit the 60 MB budget.
+"""
+from __future__ import annotations
+
+import json
+
+import pytest
+import torch
+
+import tiny_detector
+from adapgrasp_lite import artifacts, profiles, train
+
+from conftest import ROOT
+
+
+@pytest.fixture
+def tiny(monkeypatch, tmp_path):
+    monkeypatch.setitem(train.DETECTORS, "tiny", tiny_detector.build)
+    return tiny_detector.write_dataset(tmp_path / "data")
+
+
+# --- step losses and max_steps ----------------------------------------------------------------
+
+def test_first_step_losses_are_logged_and_retrain_exactly(tiny, tmp_path):
+    train.train("tiny", tiny, tmp_path / "run", epochs=2, seed=3, progress=False)
+    rows = train.read_log(tmp_path / "run")
+    steps = rows[0]["step_losses"]
+    assert "step_losses" not in rows[1]            # only the first epoch's
+    assert 1 <= len(steps) <= train.STEP_LOSSES
+    again = train.train("tiny", tiny, tmp_path / "probe", epochs=2, seed=3, progress=False, max_steps=len(steps))
+    assert again["step_losses"] == steps           # same seed, same code: the same numbers
+    assert not (tmp_path / "probe").exists()       # max_steps writes nothing
+    other = train.train("tiny", tiny, tmp_path / "probe", epochs=2, seed=4, progress=False, max_steps=len(steps))
+    assert other["step_losses"] != steps
+
+
+def test_run_settings_are_what_train_records(tiny, tmp_path):
+    ck = train.train("tiny", tiny, tmp_path / "run", epochs=1, seed=2, progress=False)
+    assert train.load_checkpoint(ck)["settings"] == train.run_settings("tiny", tiny, epochs=1, seed=2)
+    assert train.run_settings("tiny", tiny, epochs=1, seed=2) != train.run_settings("tiny", tiny, epochs=1, seed=1)
+
+
+# --- ship_run ---------------------------------------------------------------------------------
+
+def test_ship_run_slims_to_model_only_half_precision_within_tolerance(tiny, tmp_path):
+    ck_path = train.train("tiny", tiny, tmp_path / "run", epochs=2, seed=0, progress=False)
+    full = train.load_checkpoint(ck_path)
+    assert "optimizer" in full
+    record = artifacts.ship_run(tmp_path / "run", tiny, threads=1, wall_s=1.0)
+    assert set(record["files"]) == {"checkpoint.pt", "checkpoint_epoch01.pt", "checkpoint_epoch02.pt"}
+    slim = train.load_checkpoint(ck_path)
+    assert "optimizer" not in slim and "rng" not in slim
+    assert slim["settings"] == full["settings"] and slim["history"] == full["history"]
+    for name, f in record["files"].items():
+        if f["precision"] == "float16":
+            assert f["metric_gap"] <= artifacts.HALF_TOLERANCE
+    dtypes = {v.dtype for v in slim["model"].values()}
+    want = torch.float16 if record["files"]["checkpoint.pt"]["precision"] == "float16" else torch.float32
+    assert want in dtypes and (want == torch.float32 or torch.float32 not in dtypes)
+    # the weights are the run's, rounded: loading casts them back to the model's float32
+    det = train.detector_from_checkpoint(slim)
+    for k, v in det.state_dict().items():
+        assert torch.allclose(v.float(), full["model"][k].float(), rtol=1e-3, atol=1e-3), k
+    assert json.loads((tmp_path / "run" / "run.json").read_text()) == record
+    assert record["threads"] == 1 and record["epochs"] == 2 and record["cpu_hours"] >= 0
+    # a finished run is returned as it is, from the slim file
+    assert train.train("tiny", tiny, tmp_path / "run", epochs=2, seed=0, progress=False) == ck_path
+
+
+def test_ship_run_refuses_an_unfinished_run(tiny, tmp_path):
+    train.train("tiny", tiny, tmp_path / "run", epochs=1, seed=0, progress=False)
+    ck = train.load_checkpoint(tmp_path / "run" / "checkpoint.pt")
+    ck["settings"] = {**ck["settings"], "epochs": 5}
+    train.save_checkpoint(tmp_path / "run" / "checkpoint.pt", ck)
+    with pytest.raises(artifacts.ShippedCheckpointError, match="epoch 1 of 5"):
+        artifacts.ship_run(tmp_path / "run", tiny)
+
+
+# --- verify_shipped / prepare on a shipped profile --------------------------------------------
+
+@pytest.fixture
+def shipped_home(tiny, tmp_path, monkeypatch):
+    """A project home whose 'smoke' profile is shipped, its dataset the tiny one."""
+    home = tmp_path / "home"
+    (home / "data" / "generated").mkdir(parents=True)
+    (home / "data" / "generated" / "smoke").symlink_to(tiny, target_is_directory=True)
+    monkeypatch.setenv("ADAPGRASP_HOME", str(home))
+    monkeypatch.setattr(artifacts, "SHIPPED_PROFILES", ("smoke",))
+    monkeypatch.setattr(artifacts, "PROFILE_RUNS", (("tiny", "", {}),))
+    monkeypatch.setattr(artifacts, "ensure_dataset", lambda profile, **kw: artifacts.dataset_dir(profile))
+    return home
+
+
+def test_missing_shipped_checkpoint_names_file_and_retrain_command(shipped_home):
+    with pytest.raises(artifacts.ShippedCheckpointError,
+                       match=r"runs/smoke/tiny/checkpoint.pt is missing.*adapgrasp prepare --profile smoke --train"):
+        artifacts.ensure_checkpoint("tiny", "smoke")
+    assert not (shipped_home / "runs").exists()     # nothing was trained
+
+
+def test_shipped_checkpoint_of_other_settings_is_refused_with_the_retrain_command(shipped_home, capsys):
+    run = artifacts.run_dir("tiny", "smoke")
+    train.train("tiny", artifacts.dataset_dir("smoke"), run, profile="smoke", progress=False)
+    assert artifacts.ensure_checkpoint("tiny", "smoke") == run / "checkpoint.pt"
+    ck = train.load_checkpoint(run / "checkpoint.pt")
+    ck["settings"] = {**ck["settings"], "seed": 7}
+    train.save_checkpoint(run / "checkpoint.pt", ck)
+    with pytest.raises(artifacts.ShippedCheckpointError, match=r"other settings.*seed: 7 != 0.*--train"):
+        artifacts.ensure_checkpoint("tiny", "smoke")
+    class Args:
+        profile, jobs, train, only = "smoke", 1, False, None
+    assert artifacts.prepare_main(Args) == 1
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("error: ") and "adapgrasp prepare --profile smoke --train" in err[0]
+
+
+def test_prepare_train_trains_and_ships_then_verifies(shipped_home, capsys):
+    artifacts.prepare("smoke", jobs=1, train=True)
+    run = artifacts.run_dir("tiny", "smoke")
+    assert (run / "run.json").exists() and "optimizer" not in train.load_checkpoint(run / "checkpoint.pt")
+    artifacts.prepare("smoke", jobs=1)
+    assert "matches the code" in capsys.readouterr().out
+    with pytest.raises(ValueError, match="unknown run name"):
+        artifacts.prepare("smoke", jobs=1, only=["nope"])
+
+
+# --- the committed book runs ------------------------------------------------------------------
+
+BOOK_RUNS = artifacts.PROFILE_RUNS
+
+
+@pytest.fixture(scope="module")
+def book_data():
+    return artifacts.ensure_dataset("book", progress=False)
+
+
+@pytest.mark.parametrize("model,tag,opts", BOOK_RUNS, ids=[m + t for m, t, _ in BOOK_RUNS])
+def test_book_run_matches_the_code(model, tag, opts, book_data):
+    path = artifacts.verify_shipped(model, "book", tag, **opts)
+    ck = train.load_checkpoint(path)
+    assert ck["epoch"] == profiles.get("book").epochs
+    assert "optimizer" not in ck
+    record = json.loads((path.parent / "run.json").read_text())
+    for name, f in record["files"].items():
+        if f["precision"] == "float16":
+            assert f["metric_gap"] is not None and f["metric_gap"] <= artifacts.HALF_TOLERANCE, name
+    assert record["threads"] >= 1 and record["train_time_s"] > 0
+
+
+@pytest.mark.parametrize("model,tag,opts", BOOK_RUNS, ids=[m + t for m, t, _ in BOOK_RUNS])
+def test_book_run_first_steps_retrain_to_the_recorded_losses(model, tag, opts, book_data, tmp_path):
+    ck = train.load_checkpoint(artifacts.run_dir(model, "book", tag) / "checkpoint.pt")
+    recorded = ck["history"][0]["step_losses"]
+    assert len(recorded) == train.STEP_LOSSES
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)   # the shipped runs trained with one thread: the same reduction order
+    try:
+        row = train.train(model, book_data, tmp_path / "probe", profile="book", seed=ck["settings"]["seed"],
+                          progress=False, max_steps=len(recorded), **opts)
+    finally:
+        torch.set_num_threads(threads)
+    assert row["step_losses"] == pytest.approx(recorded, rel=1e-5)
+
+
+def test_book_weights_fit_the_budget():
+    files = list((ROOT / "runs" / "book").glob("*/*.pt"))
+    assert files, "runs/book holds no shipped checkpoint"
+    assert sum(f.stat().st_size for f in files) < 60e6
