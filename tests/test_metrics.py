@@ -197,3 +197,11 @@ def test_torch_tensors_are_accepted():
     for k in ("gp", "recall", "top1", "n_kept", "n_correct"):
         assert r[k] == r_np[k]
     assert r["fw_mae"] == pytest.approx(r_np["fw_mae"], rel=1e-5)
+
+
+def test_precision_at_recall_reads_the_highest_threshold_reaching_it():
+    curve = {"thresholds": [0.9, 0.5, 0.2, 0.0], "precision": [1.0, 0.8, 0.6, None],
+             "recall": [0.1, 0.4, 0.55, 0.7]}
+    assert metrics.precision_at_recall(curve, 0.5) == 0.6       # 0.2 is the highest with recall >= 0.5
+    assert metrics.precision_at_recall(curve, 0.4) == 0.8
+    assert np.isnan(metrics.precision_at_recall(curve, 0.8))    # never reached

@@ -209,3 +209,21 @@ def pr_curve(predictions, ground_truths, thresholds=None) -> dict:
     precision = np.where(n_kept > 0, n_ok / np.maximum(n_kept, 1), np.nan)
     recall = _count_at_least(cover, t) / n_gt if n_gt else np.full(len(t), np.nan)
     return {"thresholds": t, "precision": precision.astype(np.float64), "recall": np.asarray(recall, np.float64)}
+
+
+def precision_at_recall(curve: dict, recall: float = 0.5) -> float:
+    """GP at the highest threshold of a `pr_curve` whose recall reaches `recall` (a fraction).
+
+    curve: dict(thresholds (T,), precision (T,), recall (T,)) as `pr_curve` returns it (lists are
+    accepted). Comparing detectors at one recall removes what a common score threshold hides: a
+    model that scores low keeps few, easy predictions at 0.5. Returns nan when no threshold of the
+    curve reaches `recall`.
+    """
+    t = np.asarray(curve["thresholds"], dtype=np.float64)
+    p = np.asarray([np.nan if v is None else v for v in curve["precision"]], dtype=np.float64)
+    r = np.asarray([np.nan if v is None else v for v in curve["recall"]], dtype=np.float64)
+    ok = np.flatnonzero(r >= recall)  # nan compares False
+    if len(ok) == 0:
+        return float("nan")
+    i = ok[np.argmax(t[ok])]
+    return float(p[i])

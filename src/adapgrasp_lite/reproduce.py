@@ -204,11 +204,18 @@ def _paper(v) -> str:
 
 def build_table12(table: str, metrics: dict, profile: str, seeds, started: float) -> dict:
     """The Table I or II result dict from `model_metrics` output."""
+    from . import metrics as _metrics
+
     keys = TABLE_METRICS[table]
     rows = []
     for m, per_seed in metrics.items():
+        ours = {k: summarize([_in_units(r, k) for r in per_seed]) for k in keys}
+        if table == "table2":  # GP where each model's own recall reaches 50 % (fair to low scorers)
+            ours["gp_at_recall50"] = summarize([
+                100.0 * _metrics.precision_at_recall(r["pr_curve"], 0.5) if "pr_curve" in r else float("nan")
+                for r in per_seed])
         rows.append({"model": m, "method": DISPLAY[m],
-                     "ours": {k: summarize([_in_units(r, k) for r in per_seed]) for k in keys},
+                     "ours": ours,
                      "paper": {k: PAPER[table].get(m, {}).get(k) for k in keys},
                      "runs": [{"seed": r["seed"], "checkpoint": r["checkpoint"], "epoch": r["epoch"],
                                "images": r.get("images"), "metrics": {k: r.get(k) for k in COLUMNS},
@@ -246,8 +253,14 @@ def to_markdown(res: dict) -> str:
     if res["table"] in ("table1", "table2"):
         head = ["Method"] + [f"{COLUMNS[k][0]} {w}" for k in keys for w in ("paper", "ours")]
         lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        extra = res["table"] == "table2"
+        if extra:
+            head.append("GP (%) at 50 % recall, ours")
+            lines[-2:] = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for r in res["rows"]:
             cells = [r["method"]] + [c for k in keys for c in (_paper(r["paper"][k]), _cell(r["ours"][k]))]
+            if extra:
+                cells.append(_cell(r["ours"].get("gp_at_recall50")))
             lines.append("| " + " | ".join(cells) + " |")
     else:
         head = ["Epochs (paper)", "ours: epoch"] + [f"{arm} {COLUMNS[k][0]} {w}" for arm in ("no-DN", "DN")

@@ -128,9 +128,12 @@ def schedule_for(model: str, preset: str, config: dict | None = None) -> Schedul
 # --------------------------------------------------------------------------------------------
 
 def _build_adapgrasp(config: dict):
+    """AdapGraspNet from its config dict; the schedule keys and "preset" a recipe dict may carry
+    (read by `schedule_for` / `resolve_config`) are not model fields and are left out."""
     from . import model as _model
 
-    return _model.AdapGraspNet(_model.ModelConfig.from_dict(config))
+    cfg = {k: v for k, v in config.items() if k not in SCHEDULE_KEYS and k != "preset"}
+    return _model.AdapGraspNet(_model.ModelConfig.from_dict(cfg))
 
 
 def _build_baseline(name: str):

@@ -1,0 +1,137 @@
+"""Learning curves of training recipes on two CPU cores: val GP, recall, FW-MAE, top-1 against
+images seen and CPU-seconds.
+
+    .venv/bin/python benchmarks/bench_convergence.py [--variants cpu-b4 cpu-b8] [--epochs 20]
+        [--data data/generated/book] [--jobs 2] [--runs runs/book/adapgrasp ...]
+        [--out results/bench_convergence.json]
+
+Each variant is a recipe: a model, its preset, config overrides and schedule overrides
+(`VARIANTS`). The variants train side by side, one single-thread process each (`--jobs`), with
+`train.train` and its per-epoch val evaluation; the curve of a variant is read from its
+`log.jsonl`. `--runs` adds finished run folders (the shipped book runs) as curves without
+training them. Every point: epoch, images seen, optimiser steps, CPU-seconds (epoch wall time x
+threads, val evaluation excluded), loss and the val metrics at score >= 0.5. The JSON carries a
+provenance block (command, dataset, commit, date). The ratios that matter are between variants
+of the same run: every variant of one call trains on the same machine under the same load.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from adapgrasp_lite import artifacts, fileio, train
+
+# name -> (model, preset, config overrides incl. schedule keys, what it tests)
+VARIANTS = {
+    "cpu-b4": ("adapgrasp", "cpu", {}, "the shipped recipe: cpu preset, batch 4, lr 4e-4, x0.1 at 75 %"),
+    "cpu-b8": ("adapgrasp", "cpu", {"batch_size": 8}, "the first session's recipe: batch 8"),
+    "cpu-b4-nodn": ("adapgrasp", "cpu", {"use_dn": False}, "no grasp noise queries (Table III arm)"),
+    "cpu-b4-lr2e-4": ("adapgrasp", "cpu", {"lr": 2e-4}, "half the learning rate"),
+    "cpu-b4-q50": ("adapgrasp", "cpu", {"num_queries": 50, "dn_number": 50}, "half the queries and DN queries"),
+    "deform-8-16-32": ("adapgrasp", "cpu", {"feature_strides": [8, 16, 32], "attention": "deformable"},
+                       "a stride-8 level with deformable attention (the paper's kind of encoder)"),
+    "paper-schedule": ("adapgrasp", "cpu", {"lr": 1e-4, "lr_backbone": 1e-5, "batch_size": 16, "drop_at": 0.4},
+                       "the paper's optimiser settings on the cpu model (from scratch)"),
+    "ggcnn": ("ggcnn", "cpu", {}, "GG-CNN-M"),
+    "grcnn": ("grcnn", "cpu", {}, "GR-CNN-M"),
+    "tfgrasp": ("tfgrasp", "cpu", {}, "TF-Grasp-M"),
+}
+
+
+def recipe(name: str) -> tuple[str, dict]:
+    """(model, config dict) of a variant: the preset's config with the overrides applied."""
+    model, preset, over, _ = VARIANTS[name]
+    _, cfg = train.resolve_config(model, preset)
+    return model, {**cfg, **over, "preset": preset}
+
+
+def curve(run: Path, threads: int = 1) -> list[dict]:
+    """The learning curve of a run folder, one point per epoch that was evaluated."""
+    ck = train.load_checkpoint(run / "checkpoint.pt")
+    s = ck["settings"]
+    batch = int(s["schedule"]["batch_size"])
+    n_train = int(s["dataset"].get("counts", {}).get("splits", {}).get("train", {}).get("images", 0)) or None
+    points, cpu_s, seen, steps = [], 0.0, 0, 0
+    for row in train.read_log(run):
+        cpu_s += float(row.get("epoch_time_s", 0.0)) * threads
+        per_epoch = n_train if n_train else round(float(row["images_per_s"]) * float(row["epoch_time_s"]))
+        seen += per_epoch
+        steps += math.ceil(per_epoch / batch)
+        if "val" not in row:
+            continue
+        points.append({"epoch": row["epoch"], "images_seen": seen, "steps": steps, "cpu_s": round(cpu_s, 1),
+                       "loss": row["loss"], **{k: row["val"].get(k) for k in ("gp", "recall", "fw_mae", "top1")}})
+    return points
+
+
+def _train_one(job):
+    import torch
+
+    torch.set_num_threads(1)
+    name, data, out, epochs, seed = job
+    model, cfg = recipe(name)
+    t = time.time()
+    train.train(model, data, out, config=cfg, profile="book", epochs=epochs, seed=seed, progress=False)
+    return name, time.time() - t
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--variants", nargs="*", default=["cpu-b4", "cpu-b8"], choices=sorted(VARIANTS))
+    ap.add_argument("--epochs", type=int, default=20)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--data", default=None, help="dataset folder (default: the book profile's)")
+    ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--runs", nargs="*", default=[], help="finished run folders to add as curves")
+    ap.add_argument("--work", default=None, help="folder for the variants' runs (default: a temporary one)")
+    ap.add_argument("--out", default="results/bench_convergence.json")
+    args = ap.parse_args(argv)
+    out = Path(args.out)
+    if out.exists() and not out.is_file():
+        print(f"error: --out {out} is not a file", file=sys.stderr)
+        return 2
+    runs = [Path(r) for r in args.runs]
+    for r in runs:
+        if not (r / "checkpoint.pt").exists():
+            print(f"error: --runs {r} holds no checkpoint.pt", file=sys.stderr)
+            return 2
+    data = Path(args.data) if args.data else artifacts.ensure_dataset("book", progress=False)
+    if not data.is_dir():
+        print(f"error: --data {data} is not a dataset folder", file=sys.stderr)
+        return 2
+    started = time.time()
+    result = {"variants": {}, "runs": {}}
+    with tempfile.TemporaryDirectory() as tmp:
+        work = Path(args.work) if args.work else Path(tmp)
+        jobs = [(n, data, work / n, args.epochs, args.seed) for n in args.variants]
+        if args.jobs > 1 and len(jobs) > 1:
+            import multiprocessing as mp
+
+            with mp.get_context("spawn").Pool(args.jobs, maxtasksperchild=1) as pool:
+                done = dict(pool.imap_unordered(_train_one, jobs))
+        else:
+            done = dict(_train_one(j) for j in jobs)
+        for n in args.variants:
+            model, cfg = recipe(n)
+            result["variants"][n] = {"model": model, "what": VARIANTS[n][3], "config": cfg, "epochs": args.epochs,
+                                     "wall_s": round(done[n], 1), "curve": curve(work / n)}
+            last = result["variants"][n]["curve"][-1]
+            print(f"{n:<16} {args.epochs} epochs {done[n]:7.0f} s  val GP {last['gp']}  recall {last['recall']}  "
+                  f"FW-MAE {last['fw_mae']}  top-1 {last['top1']}")
+    for r in runs:
+        result["runs"][str(r)] = {"settings": train.load_checkpoint(r / "checkpoint.pt")["settings"]["schedule"],
+                                  "curve": curve(r)}
+    cmd = "benchmarks/bench_convergence.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    result["provenance"] = artifacts.provenance(cmd, "book", [args.seed], data_dir=data, started=started)
+    fileio.write_json(out, result)
+    print(f"wrote {out}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
