@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 import tempfile
 import time
@@ -48,25 +47,6 @@ def recipe(name: str) -> tuple[str, dict]:
     model, preset, over, _ = VARIANTS[name]
     _, cfg = train.resolve_config(model, preset)
     return model, {**cfg, **over, "preset": preset}
-
-
-def curve(run: Path, threads: int = 1) -> list[dict]:
-    """The learning curve of a run folder, one point per epoch that was evaluated."""
-    ck = train.load_checkpoint(run / "checkpoint.pt")
-    s = ck["settings"]
-    batch = int(s["schedule"]["batch_size"])
-    n_train = int(s["dataset"].get("counts", {}).get("splits", {}).get("train", {}).get("images", 0)) or None
-    points, cpu_s, seen, steps = [], 0.0, 0, 0
-    for row in train.read_log(run):
-        cpu_s += float(row.get("epoch_time_s", 0.0)) * threads
-        per_epoch = n_train if n_train else round(float(row["images_per_s"]) * float(row["epoch_time_s"]))
-        seen += per_epoch
-        steps += math.ceil(per_epoch / batch)
-        if "val" not in row:
-            continue
-        points.append({"epoch": row["epoch"], "images_seen": seen, "steps": steps, "cpu_s": round(cpu_s, 1),
-                       "loss": row["loss"], **{k: row["val"].get(k) for k in ("gp", "recall", "fw_mae", "top1")}})
-    return points
 
 
 def _train_one(job):
@@ -119,13 +99,13 @@ def main(argv=None) -> int:
         for n in args.variants:
             model, cfg = recipe(n)
             result["variants"][n] = {"model": model, "what": VARIANTS[n][3], "config": cfg, "epochs": args.epochs,
-                                     "wall_s": round(done[n], 1), "curve": curve(work / n)}
+                                     "wall_s": round(done[n], 1), "curve": train.learning_curve(work / n)}
             last = result["variants"][n]["curve"][-1]
             print(f"{n:<16} {args.epochs} epochs {done[n]:7.0f} s  val GP {last['gp']}  recall {last['recall']}  "
                   f"FW-MAE {last['fw_mae']}  top-1 {last['top1']}")
     for r in runs:
         result["runs"][str(r)] = {"settings": train.load_checkpoint(r / "checkpoint.pt")["settings"]["schedule"],
-                                  "curve": curve(r)}
+                                  "curve": train.learning_curve(r)}
     cmd = "benchmarks/bench_convergence.py " + " ".join(sys.argv[1:] if argv is None else argv)
     result["provenance"] = artifacts.provenance(cmd, "book", [args.seed], data_dir=data, started=started)
     fileio.write_json(out, result)

@@ -402,3 +402,16 @@ def test_cached_training_items_equal_the_datasets(tiny):
             (a, ta), (b, tb) = fresh[i], cached[i]
             assert torch.equal(a, b) and torch.equal(ta["grasps"], tb["grasps"])
     assert len(cached.cache) > len(fresh)      # both flip states of some images were kept
+
+
+def test_learning_curve_counts_images_steps_and_cpu_time(tiny, tmp_path):
+    train.train("tiny", tiny, tmp_path / "run", epochs=3, seed=0, progress=False)
+    rows = train.read_log(tmp_path / "run")
+    pts = train.learning_curve(tmp_path / "run", threads=2)
+    n = len(train._dataset(tiny, "train", (32, 48)))
+    batch = train.load_checkpoint(tmp_path / "run" / "checkpoint.pt")["settings"]["schedule"]["batch_size"]
+    assert [p["epoch"] for p in pts] == [1, 2, 3]
+    assert [p["images_seen"] for p in pts] == [n, 2 * n, 3 * n]
+    assert pts[-1]["steps"] == 3 * -(-pts[0]["images_seen"] // batch)
+    assert pts[-1]["cpu_s"] == pytest.approx(2 * sum(r["epoch_time_s"] for r in rows), abs=0.11)
+    assert pts[0]["gp"] == rows[0]["val"]["gp"] and pts[2]["loss"] == rows[2]["loss"]

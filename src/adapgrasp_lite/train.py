@@ -578,7 +578,8 @@ def train(model: str = "adapgrasp", data=None, out=None, config="cpu", profile: 
         row = {"epoch": epoch + 1, "lr": opt.param_groups[0]["lr"],
                "lr_backbone": next((g["lr"] for g in opt.param_groups if g.get("name") == "backbone"), None),
                **{k: v / max(n_seen, 1) for k, v in sorted(sums.items())},
-               "epoch_time_s": round(dt, 3), "images_per_s": round(n_seen / dt, 2) if dt > 0 else None}
+               "epoch_time_s": round(dt, 3), "images_per_s": round(n_seen / dt, 2) if dt > 0 else None,
+               "images": n_seen}
         if step_losses is not None:
             row["step_losses"] = step_losses
         if max_steps is not None:
@@ -619,6 +620,30 @@ def _val_metrics(detector, data, input_size) -> dict:
     was = detector.training
     detector.train(was)
     return {k: res[k] for k in _evaluate.METRIC_KEYS if k in res}
+
+
+def learning_curve(run, threads: int = 1) -> list[dict]:
+    """The learning curve of a run folder: one point per epoch that has val metrics.
+
+    Each point: epoch, images_seen (each row's "images", else the dataset's train count) and
+    steps (optimiser steps, at the run's batch size) up to
+    the end of that epoch, cpu_s (the epochs' training wall time x `threads`; the val evaluation
+    is not counted), loss, and the val gp, recall, fw_mae, top1 (fractions; FW-MAE in pixels).
+    """
+    run = Path(run)
+    s = load_checkpoint(run / "checkpoint.pt")["settings"]
+    batch = int(s["schedule"]["batch_size"])
+    n_train = int(s["dataset"].get("counts", {}).get("splits", {}).get("train", {}).get("images", 0) or 0)
+    points, cpu_s, seen, steps = [], 0.0, 0, 0
+    for row in read_log(run):
+        cpu_s += float(row.get("epoch_time_s", 0.0)) * threads
+        per_epoch = int(row.get("images") or n_train)
+        seen += per_epoch
+        steps += -(-per_epoch // batch)
+        if "val" in row:
+            points.append({"epoch": row["epoch"], "images_seen": seen, "steps": steps, "cpu_s": round(cpu_s, 1),
+                           "loss": row["loss"], **{k: row["val"].get(k) for k in ("gp", "recall", "fw_mae", "top1")}})
+    return points
 
 
 def read_log(run) -> list[dict]:
