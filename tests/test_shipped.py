@@ -51,7 +51,7 @@ def test_ship_run_slims_to_model_only_half_precision_within_tolerance(tiny, tmp_
     ck_path = train.train("tiny", tiny, tmp_path / "run", epochs=2, seed=0, progress=False)
     full = train.load_checkpoint(ck_path)
     assert "optimizer" in full
-    record = artifacts.ship_run(tmp_path / "run", tiny, threads=1, wall_s=1.0)
+    record = artifacts.ship_run(tmp_path / "run", tiny, threads=1, wall_s=1.0, keep_snapshots=True)
     assert set(record["files"]) == {"checkpoint.pt", "checkpoint_epoch01.pt", "checkpoint_epoch02.pt"}
     slim = train.load_checkpoint(ck_path)
     assert "optimizer" not in slim and "rng" not in slim
@@ -70,6 +70,14 @@ def test_ship_run_slims_to_model_only_half_precision_within_tolerance(tiny, tmp_
     assert record["threads"] == 1 and record["epochs"] == 2 and record["cpu_hours"] >= 0
     # a finished run is returned as it is, from the slim file
     assert train.train("tiny", tiny, tmp_path / "run", epochs=2, seed=0, progress=False) == ck_path
+
+
+def test_ship_run_drops_the_snapshots_of_runs_no_chapter_reads(tiny, tmp_path):
+    train.train("tiny", tiny, tmp_path / "ggcnn", epochs=2, seed=0, progress=False)
+    record = artifacts.ship_run(tmp_path / "ggcnn", tiny)
+    assert list(record["files"]) == ["checkpoint.pt"]
+    assert sorted(p.name for p in (tmp_path / "ggcnn").glob("*.pt")) == ["checkpoint.pt"]
+    assert "adapgrasp_nodn" in artifacts.SNAPSHOT_RUNS and "adapgrasp-nofgwgaw" not in artifacts.SNAPSHOT_RUNS
 
 
 def test_ship_run_refuses_an_unfinished_run(tiny, tmp_path):

@@ -136,13 +136,14 @@ def _metric_gap(a: dict, b: dict) -> float:
     return max(gaps, default=0.0)
 
 
-def ship_run(run: Path, data, threads: int = 1, wall_s: float | None = None) -> dict:
+def ship_run(run: Path, data, threads: int = 1, wall_s: float | None = None, keep_snapshots=None) -> dict:
     """Turn a finished run folder into what the repository ships; returns its run.json record.
 
     Every `checkpoint*.pt` is rewritten model-only (no optimiser or RNG state), in half precision
     when that keeps every val metric within HALF_TOLERANCE of full precision (measured here, per
-    file), else in full precision. `run.json` records the machine, threads, training time, the
-    commit and, per file, the precision and the measured metric gap.
+    file), else in full precision. Snapshots are kept only when `keep_snapshots` (default: the run
+    folder's name is one of SNAPSHOT_RUNS). `run.json` records the machine, threads, training time,
+    the commit and, per file, the precision and the measured metric gap.
     """
     import json
     import platform
@@ -155,6 +156,11 @@ def ship_run(run: Path, data, threads: int = 1, wall_s: float | None = None) -> 
     final = train.load_checkpoint(run / "checkpoint.pt")
     history = final.get("history", [])
     files = {}
+    if keep_snapshots is None:
+        keep_snapshots = run.name in SNAPSHOT_RUNS
+    if not keep_snapshots:
+        for f in run.glob("checkpoint_epoch*.pt"):
+            f.unlink()
     for f in sorted(run.glob("checkpoint*.pt")):
         ck = train.load_checkpoint(f)
         if ck["epoch"] < final["settings"]["epochs"] and f.name == "checkpoint.pt":
@@ -228,6 +234,9 @@ def provenance(command: str, profile: str, seeds, data_dir=None, started: float 
 # Run-folder tags of the ablation arms, shared by `reproduce`, `experiments` and `prepare`.
 NO_DN_TAG = "_nodn"          # AdapGraspNet without grasp noise queries (Table III)
 NO_FGW_GAW_TAG = "-nofgwgaw"  # AdapGraspNet trained on rectangles only (Table V baseline)
+# The runs whose epoch snapshots a chapter reads (Table III's two arms); other runs ship their
+# final checkpoint only (`ship_run`).
+SNAPSHOT_RUNS = ("adapgrasp", "adapgrasp" + NO_DN_TAG)
 
 # Every checkpoint a profile's chapters ask for: (model, run-folder tag, train options). The tags
 # and options are the ones `reproduce.checkpoint`, `experiments.resolve_models` and
