@@ -109,6 +109,9 @@ def test_missing_shipped_checkpoint_names_file_and_retrain_command(shipped_home)
                        match=r"runs/smoke/tiny/checkpoint.pt is missing.*adapgrasp prepare --profile smoke --train"):
         artifacts.ensure_checkpoint("tiny", "smoke")
     assert not (shipped_home / "runs").exists()     # nothing was trained
+    # a run that is not one of the shipped ones (an extra seed) trains as in any profile
+    path = artifacts.ensure_checkpoint("tiny", "smoke", tag="_seed1", seed=1, progress=False)
+    assert train.load_checkpoint(path)["settings"]["seed"] == 1
 
 
 def test_shipped_checkpoint_of_other_settings_is_refused_with_the_retrain_command(shipped_home, capsys):

@@ -96,15 +96,16 @@ def ensure_checkpoint(model: str, profile: str, tag: str = "", progress: bool = 
                       **train_options) -> Path:
     """The finished run `runs/<profile>/<model><tag>/checkpoint.pt` of `model` on the profile's dataset.
 
-    A shipped profile's run (`SHIPPED_PROFILES`) is verified, not trained (`verify_shipped`);
-    any other profile's run is trained unless a finished one with the same settings exists.
+    A shipped profile's run (`SHIPPED_PROFILES`, one of `PROFILE_RUNS`) is verified, not trained
+    (`verify_shipped`); any other run (another profile, an extra seed) is trained unless a
+    finished one with the same settings exists.
     `train_missing=True` trains a shipped profile's run too (`adapgrasp prepare --train`).
     """
     from . import train
 
     data = ensure_dataset(profile, progress=progress)
-    if train_missing is None:
-        train_missing = profile not in SHIPPED_PROFILES
+    if train_missing is None:  # extra seeds (reproduce --seeds N) are not shipped: they train
+        train_missing = profile not in SHIPPED_PROFILES or (model, tag) not in {(m, t) for m, t, _ in PROFILE_RUNS}
     if not train_missing:
         return verify_shipped(model, profile, tag, **train_options)
     return Path(train.train(model=model, data=data, out=run_dir(model, profile, tag), profile=profile,
