@@ -14,7 +14,8 @@ TF-Grasp-M at `baselines.default_config` (120 x 160), AdapGraspNet at the `cpu` 
 
 The models take turns in each of --repeats rounds and report their best round, so background load
 on a shared machine hits all alike; ratios are against GG-CNN-M measured in the same run. Prints a
-table; --out FILE also writes the numbers as JSON (atomic, with provenance).
+table and the CPU-hours each shipped book run took (its run.json); --out FILE also writes the
+numbers as JSON (atomic, with provenance).
 """
 from __future__ import annotations
 
@@ -58,6 +59,20 @@ def time_model(det, images, targets, steps: int) -> tuple[float, float]:
     return n / t_train, n / t_inf
 
 
+def shipped_costs() -> dict:
+    """run name -> the training cost a shipped book run recorded in its run.json (epochs, train_time_s,
+    cpu_hours, threads, machine); runs without a run.json are left out."""
+    import json
+
+    out = {}
+    for name in artifacts.run_names():
+        f = artifacts.run_dir("", "book") / name / "run.json"
+        if f.exists():
+            r = json.loads(f.read_text())
+            out[name] = {k: r[k] for k in ("epochs", "train_time_s", "cpu_hours", "threads", "machine")}
+    return out
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--steps", type=int, default=8)
@@ -95,10 +110,16 @@ def main(argv=None) -> int:
         rows[m] = {"input_size": list(images.shape[-2:]), "weights": n, "train_images_per_s": round(tr, 2),
                    "infer_images_per_s": round(inf, 2), "train_ratio_to_ggcnn": round(tr / ref[0], 3),
                    "infer_ratio_to_ggcnn": round(inf / ref[1], 3)}
+    shipped = shipped_costs()
+    if shipped:
+        print(f"\nshipped book runs (run.json): {'run':<20}{'epochs':>7}{'train h':>9}{'CPU-h':>7}{'threads':>8}")
+        for name, r in shipped.items():
+            print(f"{'':<30}{name:<20}{r['epochs']:>7}{r['train_time_s'] / 3600:>9.2f}{r['cpu_hours']:>7.2f}"
+                  f"{r['threads']:>8}")
     if args.out:
         cmd = "benchmarks/bench_baselines.py " + " ".join(f"--{k} {v}" for k, v in vars(args).items()
                                                            if v is not None and k != "out")
-        fileio.write_json(args.out, {"models": rows, "threads": torch.get_num_threads(), "load_average": load,
+        fileio.write_json(args.out, {"models": rows, "shipped_runs": shipped, "threads": torch.get_num_threads(), "load_average": load,
                                      "batch": args.batch, "steps": args.steps, "repeats": args.repeats,
                                      "provenance": artifacts.provenance(cmd, "smoke", 0, data_dir=data,
                                                                         started=started)})
