@@ -96,7 +96,8 @@ def test_all_tables_two_seeds_then_rerun_only_evaluates(home):
     t3 = res["table3"]
     assert len(t3["rows"]) == 1 and t3["rows"][0]["paper_epoch"] == 50 and t3["rows"][0]["epoch"] == 1
     assert t3["rows"][0]["dn"]["paper"] == reproduce.PAPER["table3"][50]["dn"]
-    assert t3["rows"][0]["no_dn"]["runs"][1]["checkpoint"].endswith("adapgrasp_nodn_seed1/checkpoint_epoch01.pt")
+    # the last row is the final checkpoint itself
+    assert t3["rows"][0]["no_dn"]["runs"][1]["checkpoint"].endswith("adapgrasp_nodn_seed1/checkpoint.pt")
     # the no-DN arm is a separate run trained with dn=False
     ck = train.load_checkpoint(home / "runs" / "smoke" / "adapgrasp_nodn" / "checkpoint.pt")
     assert ck["settings"]["dn"] is False and ck["settings"]["config"]["use_dn"] is False
@@ -133,7 +134,10 @@ def test_cli_errors_are_one_line(argv, msg, capsys):
     assert msg in err and err.count("\n") == 1
 
 
-def test_missing_snapshot_is_a_clear_error(home):
+def test_missing_snapshot_is_a_clear_error(home, monkeypatch):
+    from adapgrasp_lite import profiles
+
+    monkeypatch.setitem(profiles.PROFILES, "smoke", profiles.Profile("smoke", images=24, epochs=2, sim_trials=1))
     reproduce.run("table3", "smoke", seeds=1, progress=False)
     (home / "runs" / "smoke" / "adapgrasp_nodn" / "checkpoint_epoch01.pt").unlink()
     with pytest.raises(FileNotFoundError, match="checkpoint_epoch01.pt is missing"):

@@ -52,13 +52,18 @@ def test_ship_run_slims_to_model_only_half_precision_within_tolerance(tiny, tmp_
     full = train.load_checkpoint(ck_path)
     assert "optimizer" in full
     record = artifacts.ship_run(tmp_path / "run", tiny, threads=1, wall_s=1.0, keep_snapshots=True)
-    assert set(record["files"]) == {"checkpoint.pt", "checkpoint_epoch01.pt", "checkpoint_epoch02.pt"}
+    # the last snapshot is the final weights again: dropped
+    assert set(record["files"]) == {"checkpoint.pt", "checkpoint_epoch01.pt"}
+    assert not (tmp_path / "run" / "checkpoint_epoch02.pt").exists()
     slim = train.load_checkpoint(ck_path)
     assert "optimizer" not in slim and "rng" not in slim
     assert slim["settings"] == full["settings"] and slim["history"] == full["history"]
-    for name, f in record["files"].items():
-        if f["precision"] == "float16":
-            assert f["metric_gap"] <= artifacts.HALF_TOLERANCE
+    final = record["files"]["checkpoint.pt"]
+    assert (final["precision"] == "float16") == (final["metric_gap"] <= artifacts.HALF_TOLERANCE)
+    snap = record["files"]["checkpoint_epoch01.pt"]
+    assert snap["precision"] == "float16" and snap["metric_gap"] >= 0.0
+    assert {v.dtype for v in train.load_checkpoint(tmp_path / "run" / "checkpoint_epoch01.pt")["model"].values()
+            if v.is_floating_point()} == {torch.float16}
     dtypes = {v.dtype for v in slim["model"].values()}
     want = torch.float16 if record["files"]["checkpoint.pt"]["precision"] == "float16" else torch.float32
     assert want in dtypes and (want == torch.float32 or torch.float32 not in dtypes)
@@ -157,9 +162,11 @@ def test_book_run_matches_the_code(model, tag, opts, book_data):
     assert ck["epoch"] == profiles.get("book").epochs
     assert "optimizer" not in ck
     record = json.loads((path.parent / "run.json").read_text())
+    final = record["files"]["checkpoint.pt"]
+    assert final["precision"] == "float32" or final["metric_gap"] <= artifacts.HALF_TOLERANCE
+    assert set(record["files"]) == {p.name for p in path.parent.glob("checkpoint*.pt")}
     for name, f in record["files"].items():
-        if f["precision"] == "float16":
-            assert f["metric_gap"] is not None and f["metric_gap"] <= artifacts.HALF_TOLERANCE, name
+        assert f["metric_gap"] is not None, name
     assert record["threads"] >= 1 and record["train_time_s"] > 0
 
 

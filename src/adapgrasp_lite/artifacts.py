@@ -140,10 +140,12 @@ def _metric_gap(a: dict, b: dict) -> float:
 def ship_run(run: Path, data, threads: int = 1, wall_s: float | None = None, keep_snapshots=None) -> dict:
     """Turn a finished run folder into what the repository ships; returns its run.json record.
 
-    Every `checkpoint*.pt` is rewritten model-only (no optimiser or RNG state), in half precision
-    when that keeps every val metric within HALF_TOLERANCE of full precision (measured here, per
-    file), else in full precision. Snapshots are kept only when `keep_snapshots` (default: the run
-    folder's name is one of SNAPSHOT_RUNS). `run.json` records the machine, threads, training time,
+    Every `checkpoint*.pt` is rewritten model-only (no optimiser or RNG state). The final
+    checkpoint is stored in half precision when that keeps every val metric within HALF_TOLERANCE
+    of full precision (measured here), else in full precision; epoch snapshots always in half
+    precision, with the measured gap recorded. Snapshots are kept only when `keep_snapshots`
+    (default: the run folder's name is one of SNAPSHOT_RUNS), and never the last one, which holds
+    the final weights again. `run.json` records the machine, threads, training time,
     the commit and, per file, the precision and the measured metric gap.
     """
     import json
@@ -157,10 +159,15 @@ def ship_run(run: Path, data, threads: int = 1, wall_s: float | None = None, kee
     final = train.load_checkpoint(run / "checkpoint.pt")
     history = final.get("history", [])
     files = {}
+    before = {}
+    if (run / "run.json").exists():
+        before = json.loads((run / "run.json").read_text()).get("files", {})
     if keep_snapshots is None:
         keep_snapshots = run.name in SNAPSHOT_RUNS
-    if not keep_snapshots:
-        for f in run.glob("checkpoint_epoch*.pt"):
+    last = run / f"checkpoint_epoch{int(final['epoch']):02d}.pt"
+    for f in run.glob("checkpoint_epoch*.pt"):
+        # the last snapshot holds the final weights again (`reproduce` reads checkpoint.pt for it)
+        if not keep_snapshots or f == last:
             f.unlink()
     for f in sorted(run.glob("checkpoint*.pt")):
         ck = train.load_checkpoint(f)
@@ -169,13 +176,17 @@ def ship_run(run: Path, data, threads: int = 1, wall_s: float | None = None, kee
                                          f"only finished runs are shipped")
         slim = {k: ck[k] for k in ("format", "version", "model_name", "config", "settings", "epoch", "model")}
         slim["history"] = ck.get("history", [])
-        if any(v.dtype == torch.float16 for v in ck["model"].values()):
-            files[f.name] = {"precision": "float16", "metric_gap": None, "note": "already shipped"}
+        if any(v.dtype == torch.float16 for v in ck["model"].values()):  # shipped before: keep its record
+            files[f.name] = before.get(f.name, {"precision": "float16", "metric_gap": None})
             continue
         full = _val_metrics_of(slim, data)
         half = {**slim, "model": _half(slim["model"])}
         gap = _metric_gap(full, _val_metrics_of(half, data))
-        keep = half if gap <= HALF_TOLERANCE else slim
+        # Snapshots go to half precision whatever the gap (recorded): at full precision Table III's
+        # eight snapshots alone would take 50 of the 60 MB budget. Final checkpoints, which every
+        # chapter evaluates, keep full precision unless half precision is within HALF_TOLERANCE.
+        snapshot = f.name != "checkpoint.pt"
+        keep = half if (snapshot or gap <= HALF_TOLERANCE) else slim
         train.save_checkpoint(f, keep)
         files[f.name] = {"precision": "float16" if keep is half else "float32", "metric_gap": gap}
     cpu = ""

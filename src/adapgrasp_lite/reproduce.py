@@ -162,7 +162,8 @@ def ablation_metrics(profile: str, seeds=(0,), progress: bool = True) -> dict:
             final = checkpoint("adapgrasp", profile, seed=s, dn=dn, progress=progress)
             epochs = int(train.load_checkpoint(final)["settings"]["epochs"])
             for f, e in snapshot_rows(epochs):
-                snap = final.parent / f"checkpoint_epoch{e:02d}.pt"
+                # the last row is the final checkpoint itself (shipped runs keep no copy of it)
+                snap = final if e == epochs else final.parent / f"checkpoint_epoch{e:02d}.pt"
                 if not snap.exists():
                     raise FileNotFoundError(f"{snap} is missing: the run in {final.parent} kept no snapshot of "
                                             f"epoch {e}; delete the folder to retrain it")
