@@ -16,7 +16,7 @@ import pytest
 
 from conftest import ROOT, skip_or_fail
 
-IGNORED_KEYS = {"provenance", "wall_s", "path", "checkpoint", "date", "git_commit", "wall_time_s"}
+IGNORED_KEYS = {"provenance", "wall_s", "stage_s", "path", "checkpoint", "date", "git_commit", "wall_time_s"}
 
 
 def _committed(rel: str):
