@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+import re
 import subprocess
 
 import pytest
@@ -55,7 +56,15 @@ def differences(a, b, path: str = "") -> list[str]:
         if (math.isnan(a) and math.isnan(b)) or math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12):
             return []
         return [f"{path}: {a!r} != {b!r}"]
+    if isinstance(a, str) and isinstance(b, str):  # an absolute path of the build machine: compare from the project on
+        a, b = _project_relative(a), _project_relative(b)
     return [] if a == b else [f"{path}: {a!r} != {b!r}"]
+
+
+def _project_relative(s: str) -> str:
+    """'/any/clone/runs/book/x.pt' -> 'runs/book/x.pt' (the clone's folder differs between machines)."""
+    m = re.match(r"^/.*?/((?:runs|data|results)/.*)$", s)
+    return m.group(1) if m else s
 
 
 def test_differences_sees_numbers_and_ignores_provenance():
@@ -65,6 +74,8 @@ def test_differences_sees_numbers_and_ignores_provenance():
         ".rows[0].gp: 0.5 != 0.51"]
     assert differences(a, {"rows": [], "n": 2}) == [".rows: 1 entries != 0"]
     assert differences({"x": float("nan")}, {"x": float("nan")}) == []
+    assert differences({"m": "/a/clone/runs/book/x.pt"}, {"m": "/other/runs/book/x.pt"}) == []
+    assert differences({"m": "/a/runs/book/x.pt"}, {"m": "/a/runs/book/y.pt"}) != []
 
 
 @pytest.mark.parametrize("rel", _tracked_results() or ["results/book/table1.json"])
