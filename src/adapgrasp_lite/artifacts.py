@@ -9,6 +9,7 @@ from __future__ import annotations
 import datetime as _dt
 import os
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -105,7 +106,7 @@ def ensure_checkpoint(model: str, profile: str, tag: str = "", progress: bool = 
 
     data = ensure_dataset(profile, progress=progress)
     if train_missing is None:  # extra seeds (reproduce --seeds N) are not shipped: they train
-        train_missing = profile not in SHIPPED_PROFILES or (model, tag) not in {(m, t) for m, t, _ in PROFILE_RUNS}
+        train_missing = profile not in SHIPPED_PROFILES or model + tag not in run_names()
     if not train_missing:
         return verify_shipped(model, profile, tag, **train_options)
     return Path(train.train(model=model, data=data, out=run_dir(model, profile, tag), profile=profile,
@@ -189,7 +190,6 @@ def ship_run(run: Path, data, threads: int = 1, wall_s: float | None = None, kee
         keep = half if (snapshot or gap <= HALF_TOLERANCE) else slim
         train.save_checkpoint(f, keep)
         files[f.name] = {"precision": "float16" if keep is half else "float32", "metric_gap": gap}
-    cpu = ""
     try:
         cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
     except (OSError, StopIteration):
@@ -205,7 +205,7 @@ def ship_run(run: Path, data, threads: int = 1, wall_s: float | None = None, kee
     }
     from . import fileio
 
-    fileio.write_text(run / "run.json", json.dumps(record, indent=1, sort_keys=True) + "\n")
+    fileio.write_json(run / "run.json", record)
     return record
 
 
@@ -318,7 +318,7 @@ def prepare_main(args) -> int:
     try:
         prepare(args.profile, jobs=args.jobs, train=args.train, only=args.only)
     except (ShippedCheckpointError, ValueError) as e:
-        print(f"error: {e}", file=__import__("sys").stderr)
+        print(f"error: {e}", file=sys.stderr)
         return 1
     print(f"prepare ({args.profile}): all checkpoints ready in {time.time() - t:.0f} s")
     return 0
