@@ -5,6 +5,7 @@
 format: jb-book
 root: book/intro
 chapters:
+  - file: notebooks/12_reproduction_report
   - file: book/how_to_run
   - file: notebooks/01_grasp_representation
   - file: notebooks/02_judging_a_grasp

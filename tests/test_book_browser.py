@@ -1,21 +1,33 @@
-"""The rendered book in a real browser: headless Chromium (Debian's package) loads every page.
+"""The rendered book as a reader sees it: headless Chromium (Debian's package) loads every page.
 
 Needs a built book (`bash scripts/book`, HTML in `_build/html`) and `/usr/bin/chromium`;
 skips without them, except under CI, where either missing is a failure. The book is served
-from a localhost http.server thread; Chromium runs JavaScript (MathJax included) and dumps
-the resulting DOM, which is checked page by page:
+from a localhost http.server thread that adds one inline script to each page: after the page
+has loaded, it writes each figure's rendered and natural size into `data-*` attributes, so the
+DOM that Chromium dumps says what the reader saw. Checked page by page (`page_problems`):
 
-- the page has a title and a first heading;
-- every <img> in the main content resolves to an existing, non-empty image file;
-- a notebook chapter shows at least as many images as its executed notebook has figure outputs,
-  and the chapters in FIGURE_CHAPTERS have at least one;
-- the page loads no script, stylesheet or image from another host, and pages with math have it
-  rendered by the local MathJax (the book needs no network);
-- a screenshot of a chapter is a valid, non-blank PNG.
+- the page has a title and a first heading; it loads nothing from another host, and math is
+  rendered by the local MathJax;
+- no paragraph holds a Markdown table's separator (`|---`, `|—`): a table that reached the page
+  as raw pipes; the results tables of each chapter (EXPECTED_TABLES) are `<table>`s with the
+  expected header;
+- no absolute path of the machine that built the book (the clone's folder, the home folder),
+  no `pybullet build time` banner;
+- every figure loaded (a real image file, natural width > 0), is at least MIN_FIGURE_PX wide on
+  the page and is not a thin strip of panels (height / width >= MIN_ASPECT); a chapter shows at
+  least as many figures as its executed notebook has;
+- links between pages resolve; the reproduction report shows one verdict per claim of
+  `results/<profile>/report.json`.
+
+`test_page_checks_catch_the_old_defects` feeds hand-made pages with each defect to the same
+checks (no browser needed), so a check that could not fail would be caught. A screenshot of
+every page is kept in `_build/screenshots/` for people to look at.
 """
 import functools
 import http.server
 import json
+import os
+import re
 import shutil
 import subprocess
 import threading
@@ -30,10 +42,36 @@ import yaml
 from conftest import ROOT, skip_or_fail
 
 HTML = ROOT / "_build" / "html"
+SCREENSHOTS = ROOT / "_build" / "screenshots"
 STAGED_NOTEBOOKS = ROOT / "build" / "book" / "notebooks"
 CHROMIUM = "/usr/bin/chromium"
+WINDOW = (1440, 1600)  # the theme's text column is at its full width (figures up to 790 px) from here on
 FIGURE_CHAPTERS = {"notebooks/01_grasp_representation", "notebooks/02_judging_a_grasp"}
 IMAGE_MAGIC = (b"\x89PNG\r\n\x1a\n", b"\xff\xd8\xff", b"GIF8", b"<svg", b"<?xml")
+MIN_FIGURE_PX = 300      # a figure narrower than this on the page is too small to read
+MIN_ASPECT = 0.24        # height / width below this: a strip of panels each too small to read
+RAW_TABLE = re.compile(r"\|\s*:?(-{3,}|—)")
+REPORT_PAGE = "notebooks/12_reproduction_report"
+# Header cells that each chapter's results tables start with (one entry per expected table).
+EXPECTED_TABLES = {
+    "notebooks/07_adapgraspnet": [("", "GP (%)", "FW-MAE (px)")],
+    "notebooks/08_reproducing_tables": [("Method", "FW-MAE (pixel) paper"), ("Method", "GP (%) paper"),
+                                        ("Epochs (paper)", "ours: epoch")],
+    "notebooks/10_fragile_objects": [("category", "kind", "damage limit (N)"), ("Method", "Unstable", "Damaged"),
+                                     ("Method", "Success", "Failure"), ("Object", "Column", "Outcome(s)")],
+    "notebooks/11_safety_in_clutter": [("Scenario",)],
+    REPORT_PAGE: [("Claim", "Paper", "Verdict"), ("Method", "Quantity", "Paper", "Ours")],
+}
+# Run in every page after load: sizes of the figures as laid out, for the dumped DOM.
+MEASURE = b"""<script>window.addEventListener("load", function () {
+  document.querySelectorAll("main img").forEach(function (im) {
+    var r = im.getBoundingClientRect();
+    im.setAttribute("data-rendered-width", Math.round(r.width));
+    im.setAttribute("data-rendered-height", Math.round(r.height));
+    im.setAttribute("data-natural-width", im.naturalWidth);
+  });
+  document.body.setAttribute("data-measured", "1");
+});</script>"""
 
 
 def toc_files():
@@ -56,10 +94,40 @@ def toc_files():
 PAGES = toc_files()
 
 
+def machine_paths():
+    """Absolute folders of this machine that must not appear on a page: the clone, the home folder."""
+    paths = {str(ROOT)}
+    home = os.path.expanduser("~")
+    if home not in ("/", "") and len(home) > 1:
+        paths.add(home.rstrip("/") + "/")
+    return sorted(paths)
+
+
 def chromium_flags(profile_dir):
     return ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
             "--disable-background-networking", "--disable-component-update", "--disable-sync",
-            "--disable-dev-shm-usage", f"--user-data-dir={profile_dir}"]
+            "--disable-dev-shm-usage", f"--window-size={WINDOW[0]},{WINDOW[1]}", "--hide-scrollbars",
+            f"--user-data-dir={profile_dir}"]
+
+
+class _MeasuringHandler(http.server.SimpleHTTPRequestHandler):
+    """Serves the book; HTML pages get the MEASURE script before </body>."""
+
+    def log_message(self, *args):
+        pass
+
+    def send_head(self):
+        path = self.translate_path(self.path)
+        if not path.endswith(".html") or not os.path.isfile(path):
+            return super().send_head()
+        body = Path(path).read_bytes().replace(b"</body>", MEASURE + b"</body>", 1)
+        self.send_response(200)
+        self.send_header("Content-Type", "text/html; charset=utf-8")
+        self.send_header("Content-Length", str(len(body)))
+        self.end_headers()
+        import io
+
+        return io.BytesIO(body)
 
 
 @pytest.fixture(scope="module")
@@ -68,18 +136,13 @@ def server():
         skip_or_fail(f"no built book at {HTML} (run: bash scripts/book)")
     if not Path(CHROMIUM).exists():
         skip_or_fail(f"{CHROMIUM} is missing (apt-get install -y chromium)")
-    handler = functools.partial(_QuietHandler, directory=str(HTML))
+    handler = functools.partial(_MeasuringHandler, directory=str(HTML))
     httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), handler)
     thread = threading.Thread(target=httpd.serve_forever, daemon=True)
     thread.start()
     yield f"http://127.0.0.1:{httpd.server_address[1]}/"
     httpd.shutdown()
     httpd.server_close()
-
-
-class _QuietHandler(http.server.SimpleHTTPRequestHandler):
-    def log_message(self, *args):
-        pass
 
 
 @pytest.fixture(scope="module")
@@ -97,15 +160,21 @@ def chromium(profile_dir, *args, timeout=90):
 
 
 class PageParser(HTMLParser):
-    """Collects the title, the first h1 and the images inside <main> of a dumped DOM."""
+    """Collects, from a dumped DOM: title, first h1, images, paragraphs, tables and links of <main>."""
 
     def __init__(self):
         super().__init__()
         self.title, self.h1 = "", ""
         self.images, self.math_rendered, self.math_source = [], 0, 0
         self.resources = []  # every script, stylesheet, image and frame the page loads
+        self.paragraphs, self.tables, self.links = [], [], []
+        self.text = []       # all visible text of <main>
+        self.measured = False
         self._in_title = self._in_h1 = self._in_body = False
         self._main_depth = 0
+        self._p = None       # text of the open <p>
+        self._cell = None    # text of the open <th>/<td>
+        self._row = None
 
     def handle_starttag(self, tag, attrs):
         a = dict(attrs)
@@ -117,13 +186,24 @@ class PageParser(HTMLParser):
             self._in_title = True  # the document title, not an SVG icon's <title>
         elif tag == "body":
             self._in_body = True
+            self.measured = a.get("data-measured") == "1"
         elif tag == "main":
             self._main_depth += 1
         elif tag == "h1" and self._main_depth and not self.h1:
             self._in_h1 = True
         elif tag == "img" and self._main_depth:
-            self.images.append(a.get("src", ""))
-        elif tag == "mjx-container":
+            self.images.append(a)
+        elif tag == "p" and self._main_depth:
+            self._p = []
+        elif tag == "table" and self._main_depth:
+            self.tables.append({"header": [], "rows": []})
+        elif tag == "tr" and self.tables and self._main_depth:
+            self._row = []
+        elif tag in ("th", "td") and self._row is not None:
+            self._cell = []
+        elif tag == "a" and self._main_depth and a.get("href"):
+            self.links.append(a["href"])
+        if tag == "mjx-container":
             self.math_rendered += 1
         if "math" in (a.get("class") or "").split():
             self.math_source += 1
@@ -135,12 +215,31 @@ class PageParser(HTMLParser):
             self._main_depth -= 1
         elif tag == "h1":
             self._in_h1 = False
+        elif tag == "p" and self._p is not None:
+            self.paragraphs.append("".join(self._p))
+            self._p = None
+        elif tag in ("th", "td") and self._cell is not None:
+            self._row.append(("th" if tag == "th" else "td", "".join(self._cell).strip()))
+            self._cell = None
+        elif tag == "tr" and self._row is not None:
+            t = self.tables[-1]
+            if self._row and all(kind == "th" for kind, _ in self._row) and not t["header"]:
+                t["header"] = [text for _, text in self._row]
+            else:
+                t["rows"].append([text for _, text in self._row])
+            self._row = None
 
     def handle_data(self, data):
         if self._in_title:
             self.title += data
         if self._in_h1:
             self.h1 += data
+        if self._main_depth:
+            self.text.append(data)
+        if self._p is not None:
+            self._p.append(data)
+        if self._cell is not None:
+            self._cell.append(data)
 
 
 def figure_outputs(page: str) -> int:
@@ -155,43 +254,179 @@ def figure_outputs(page: str) -> int:
                for o in c.get("outputs", []) if any(k.startswith("image/") for k in o.get("data", {})))
 
 
-@pytest.mark.parametrize("page", PAGES)
-def test_page_renders_with_its_figures(page, server, profile_dir):
+def _has_header(tables, expected) -> bool:
+    return any(tuple(t["header"][:len(expected)]) == tuple(expected) for t in tables)
+
+
+def page_problems(p: PageParser, page: str, html_root: Path, page_url: str, server_url: str,
+                  forbidden_paths, expected_tables=(), expected_figures: int = 0) -> list[str]:
+    """Everything a reader would see wrong on one page (empty when the page is fine)."""
+    bad = []
+    if not p.title.strip() or "404" in p.title:
+        bad.append(f"bad title {p.title!r}")
+    if not p.h1.strip():
+        bad.append("no heading in the main content")
+    host = urlparse(server_url).netloc
+    external = [r for r in p.resources if urlparse(urljoin(page_url, r)).netloc != host and not r.startswith("data:")]
+    if external:
+        bad.append(f"loads resources from the network: {external}")
+    if p.math_source and not p.math_rendered:
+        bad.append("math present but not rendered by MathJax (is the local copy served?)")
+    raw = [t.strip()[:80] for t in p.paragraphs if RAW_TABLE.search(t)]
+    if raw:
+        bad.append(f"a Markdown table reached the page as raw pipes: {raw[0]!r}")
+    for expected in expected_tables:
+        if not _has_header(p.tables, expected):
+            bad.append(f"no <table> with header {list(expected)} (tables: {[t['header'] for t in p.tables]})")
+    text = "".join(p.text)
+    for path in forbidden_paths:
+        if path in text:
+            i = text.index(path)
+            bad.append(f"shows a path of the build machine: {text[max(0, i - 20):i + 60]!r}")
+    if "pybullet build time" in text:
+        bad.append("shows pybullet's 'pybullet build time' banner")
+    for im in p.images:
+        src = im.get("src", "")
+        target = urlparse(urljoin(page_url, src))
+        if target.netloc != host:
+            bad.append(f"image {src} is not served by the book")
+            continue
+        f = html_root / unquote(target.path).lstrip("/")
+        if not (f.is_file() and f.stat().st_size > 0 and f.read_bytes()[:8].lstrip().startswith(IMAGE_MAGIC)):
+            bad.append(f"image {src} -> {f} is missing, empty or not an image")
+            continue
+        if p.measured:
+            w, h = int(im.get("data-rendered-width", 0)), int(im.get("data-rendered-height", 0))
+            if int(im.get("data-natural-width", 0)) <= 0:
+                bad.append(f"image {src} did not load")
+            elif w < MIN_FIGURE_PX:
+                bad.append(f"figure {src} is {w} px wide on the page (< {MIN_FIGURE_PX})")
+            elif h < MIN_ASPECT * w:
+                bad.append(f"figure {src} is a thin strip ({w} x {h} px): its panels are too small to read")
+    if len(p.images) < expected_figures:
+        bad.append(f"{len(p.images)} images shown, the notebook has {expected_figures} figures")
+    for href in p.links:
+        u = urlparse(urljoin(page_url, href))
+        if u.netloc == host and u.path.endswith(".html"):
+            if not (html_root / unquote(u.path).lstrip("/")).is_file():
+                bad.append(f"link {href} leads nowhere")
+    return bad
+
+
+def report_problems(p: PageParser, report: dict) -> list[str]:
+    """The report page shows one row, with one verdict, per claim of report.json."""
+    from adapgrasp_lite.book import report as R
+
+    t = next((t for t in p.tables if t["header"][:3] == ["Claim", "Paper", "Verdict"]), None)
+    if t is None:
+        return ["no claims table"]
+    bad = []
+    if len(t["rows"]) != len(report["claims"]):
+        bad.append(f"{len(t['rows'])} claim rows, report.json has {len(report['claims'])} claims")
+    for row, claim in zip(t["rows"], report["claims"]):
+        if row[0] != claim["claim"] or row[2] not in R.VERDICTS or row[2] != claim["verdict"]:
+            bad.append(f"claim row {row[:3]} does not match {claim['claim']!r}: {claim['verdict']}")
+    return bad
+
+
+def _load_page(page, server, profile_dir):
     html_file = HTML / f"{page}.html"
     assert html_file.exists(), f"{page}: {html_file} was not built"
     url = urljoin(server, f"{page}.html")
-    dom = chromium(profile_dir, "--virtual-time-budget=8000", "--dump-dom", url)
     p = PageParser()
-    p.feed(dom)
-    assert p.title.strip() and "404" not in p.title, f"{page}: bad title {p.title!r}"
-    assert p.h1.strip(), f"{page}: no heading in the main content"
-    external = [r for r in p.resources if urlparse(urljoin(url, r)).netloc != urlparse(server).netloc
-                and not r.startswith("data:")]
-    assert not external, f"{page}: loads resources from the network: {external}"
-    for src in p.images:
-        target = urlparse(urljoin(url, src))
-        assert target.netloc == urlparse(server).netloc, f"{page}: image {src} is not served by the book"
-        f = HTML / unquote(target.path).lstrip("/")
-        assert f.is_file() and f.stat().st_size > 0, f"{page}: image {src} -> {f} is missing or empty"
-        assert f.read_bytes()[:8].lstrip().startswith(IMAGE_MAGIC), f"{page}: {f} is not an image"
-    expected = figure_outputs(page)
-    assert len(p.images) >= expected, f"{page}: {len(p.images)} images shown, the notebook has {expected} figures"
-    if page in FIGURE_CHAPTERS:
-        assert p.images, f"{page}: a chapter with figures shows none"
-    if p.math_source:
-        assert p.math_rendered, f"{page}: math present but not rendered by MathJax (is the local copy served?)"
+    p.feed(chromium(profile_dir, "--virtual-time-budget=8000", "--dump-dom", url))
+    return p, url
 
 
-def test_screenshot_is_a_non_blank_png(server, profile_dir, tmp_path):
+@pytest.mark.parametrize("page", PAGES)
+def test_page_reads_as_a_reader_sees_it(page, server, profile_dir):
+    p, url = _load_page(page, server, profile_dir)
+    assert p.measured, f"{page}: the measuring script did not run (page never finished loading?)"
+    problems = page_problems(p, page, HTML, url, server, machine_paths(), EXPECTED_TABLES.get(page, ()),
+                             figure_outputs(page))
+    if page in FIGURE_CHAPTERS and not p.images:
+        problems.append("a chapter with figures shows none")
+    if page == REPORT_PAGE:
+        profile = os.environ.get("PROFILE", "book")
+        from adapgrasp_lite import reproduce
+
+        report = json.loads((reproduce.results_dir(profile) / "report.json").read_text())
+        problems += report_problems(p, report)
+    assert not problems, f"{page}:\n  " + "\n  ".join(problems)
+
+
+@pytest.mark.parametrize("page", PAGES)
+def test_screenshot_is_a_non_blank_png(page, server, profile_dir):
     import cv2
 
-    page = next((p for p in PAGES if p in FIGURE_CHAPTERS), PAGES[0])
-    shot = tmp_path / "page.png"
-    chromium(profile_dir, "--virtual-time-budget=8000", "--window-size=1280,1600", "--hide-scrollbars",
-             f"--screenshot={shot}", urljoin(server, f"{page}.html"))
+    SCREENSHOTS.mkdir(parents=True, exist_ok=True)
+    shot = SCREENSHOTS / (page.replace("/", "__") + ".png")
+    chromium(profile_dir, "--virtual-time-budget=8000", f"--screenshot={shot}", urljoin(server, f"{page}.html"))
     assert shot.read_bytes()[:8] == IMAGE_MAGIC[0], "screenshot is not a PNG"
     img = cv2.imread(str(shot), cv2.IMREAD_COLOR)
-    assert img is not None and img.shape[:2] == (1600, 1280)
-    # a rendered page has text and figures: many distinct colours and a real spread of intensity
+    assert img is not None and img.shape[:2] == (WINDOW[1], WINDOW[0])
+    # a rendered page has text: many distinct colours and a real spread of intensity
     assert img.std() > 10
     assert len(np.unique(img.reshape(-1, 3), axis=0)) > 50
+
+
+# ----------------------------------------------------------------------------------------------
+# The checks themselves, on hand-made pages with the defects the book used to have
+# ----------------------------------------------------------------------------------------------
+def _page(body: str, tmp_path: Path, images=()) -> PageParser:
+    for name, data in images:
+        (tmp_path / name).write_bytes(data)
+    p = PageParser()
+    p.feed(f"<html><head><title>A page</title></head><body data-measured='1'><main><h1>Heading</h1>{body}"
+           f"</main></body></html>")
+    return p
+
+
+def _png(w, h):
+    import cv2
+
+    return cv2.imencode(".png", np.full((h, w, 3), 200, np.uint8))[1].tobytes()
+
+
+def test_page_checks_catch_the_old_defects(tmp_path):
+    url, server = "http://127.0.0.1:1/notebooks/x.html", "http://127.0.0.1:1/"
+    (tmp_path / "notebooks").mkdir()
+    check = functools.partial(page_problems, page="notebooks/x", html_root=tmp_path, page_url=url,
+                              server_url=server, forbidden_paths=["/home/builder/clone"])
+    good_img = [("notebooks/fig.png", _png(800, 400))]
+    good = _page("<p>Text.</p><img src='fig.png' data-rendered-width='800' data-rendered-height='400' "
+                 "data-natural-width='1600'><table><thead><tr><th>Method</th><th>GP (%) paper</th></tr></thead>"
+                 "<tbody><tr><td>a</td><td>1</td></tr></tbody></table>", tmp_path, good_img)
+    assert check(good, expected_tables=[("Method", "GP (%) paper")]) == []
+    # the defects of the old book, one at a time: each is reported
+    cases = {
+        "raw pipes": ("<p>| Method | FW-MAE (pixel) paper |\n|—|—|\n| GG-CNN-M | 18.79 |</p>", "raw pipes"),
+        "raw pipes, dashes": ("<p>| a | b | |---|---| | 1 | 2 |</p>", "raw pipes"),
+        "no table": ("<p>no table here</p>", "no <table> with header"),
+        "machine path": ("<pre>PosixPath('/home/builder/clone/runs/book/ggcnn/checkpoint.pt')</pre>", "path of the build"),
+        "banner": ("<pre>pybullet build time: Jan 29 2025 23:17:20</pre>", "pybullet build time"),
+        "tiny figure": ("<img src='fig.png' data-rendered-width='150' data-rendered-height='120' "
+                        "data-natural-width='400'>", "px wide"),
+        "strip": ("<img src='fig.png' data-rendered-width='800' data-rendered-height='145' "
+                  "data-natural-width='1600'>", "thin strip"),
+        "missing image": ("<img src='nothere.png' data-rendered-width='800' data-rendered-height='400' "
+                          "data-natural-width='0'>", "missing"),
+        "dead link": ("<a href='99_nothing.html'>x</a>", "leads nowhere"),
+    }
+    for name, (body, expect) in cases.items():
+        problems = check(_page(body, tmp_path, good_img), expected_tables=[("Method", "GP (%) paper")]
+                         if name == "no table" else ())
+        assert any(expect in x for x in problems), f"{name}: not caught ({problems})"
+
+
+def test_report_check_needs_one_verdict_per_claim(tmp_path):
+    report = {"claims": [{"claim": "A holds", "verdict": "supported"}, {"claim": "B holds", "verdict": "not supported"}]}
+    head = "<tr><th>Claim</th><th>Paper</th><th>Verdict</th></tr>"
+    ok = _page(f"<table>{head}<tr><td>A holds</td><td>P</td><td>supported</td></tr>"
+               f"<tr><td>B holds</td><td>P</td><td>not supported</td></tr></table>", tmp_path)
+    assert report_problems(ok, report) == []
+    short = _page(f"<table>{head}<tr><td>A holds</td><td>P</td><td>supported</td></tr></table>", tmp_path)
+    assert report_problems(short, report)
+    wrong = _page(f"<table>{head}<tr><td>A holds</td><td>P</td><td>maybe</td></tr>"
+                  f"<tr><td>B holds</td><td>P</td><td>not supported</td></tr></table>", tmp_path)
+    assert report_problems(wrong, report)

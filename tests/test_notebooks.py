@@ -28,7 +28,10 @@ def test_parameters_cell_defines_profile(path):
     tree = ast.parse("".join(first["source"]))
     values = {t.id: n.value.value for n in tree.body if isinstance(n, ast.Assign)
               for t in n.targets if isinstance(t, ast.Name) and isinstance(n.value, ast.Constant)}
-    assert values.get("profile") == "smoke", f"{path.name}: parameters cell must set profile = \"smoke\""
+    # the default is the profile the book is built with: a reader who opens the notebook runs what the page shows
+    assert values.get("profile") == "book", f"{path.name}: parameters cell must set profile = \"book\""
+    tags = first.get("metadata", {}).get("tags", [])
+    assert "remove-cell" in tags, f"{path.name}: the parameters cell must be tagged remove-cell (one profile line per page)"
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
@@ -38,9 +41,9 @@ def test_notebook_runs_in_smoke_profile(path, tmp_path):
     errors = [o for c in cells if c["cell_type"] == "code" for o in c.get("outputs", [])
               if o.get("output_type") == "error"]
     assert not errors
-    # papermill injected the profile after the parameters cell
-    injected = [c for c in cells if "injected-parameters" in c.get("metadata", {}).get("tags", [])]
-    assert injected and 'profile = "smoke"' in "".join(injected[0]["source"])
+    # one parameters cell, holding the profile that ran (papermill's injected cell folded into it)
+    params = [c for c in cells if {"parameters", "injected-parameters"} & set(c.get("metadata", {}).get("tags", []))]
+    assert len(params) == 1 and 'profile = "smoke"' in "".join(params[0]["source"])
 
 
 def test_runner_reports_failing_cell(tmp_path):
@@ -83,3 +86,42 @@ def test_cli_reports_bad_selection_in_one_line(tmp_path, capsys):
     rc = cli.main(["notebooks", "--profile", "huge", "--out", str(tmp_path), "--only", "01"])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 1 and len(err) == 1 and "unknown profile" in err[0]
+
+
+HIDDEN = {"hide-input", "remove-input", "remove-cell"}
+CODE_WIDTH = 90  # characters of a code line the book's text column shows without cutting it
+
+
+def _code_cells(path):
+    return [c for c in _cells(path) if c["cell_type"] == "code"]
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+def test_shown_code_fits_the_page(path):
+    """Code the page shows keeps its lines short; plumbing with long lines is collapsed (hide-input)."""
+    long_lines = [(i, line) for i, c in enumerate(_cells(path)) if c["cell_type"] == "code"
+                  and not HIDDEN & set(c.get("metadata", {}).get("tags", []))
+                  for line in "".join(c["source"]).splitlines() if len(line) > CODE_WIDTH]
+    assert not long_lines, f"{path.name}: cell {long_lines[0][0]} shows a {len(long_lines[0][1])}-character line"
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+def test_tables_and_figures_use_the_book_helpers(path):
+    """Markdown goes through book.tables (an HTML table on the page), panel rows through plotting.panels."""
+    src = "\n".join("".join(c["source"]) for c in _code_cells(path))
+    assert "display(Markdown(" not in src, f"{path.name}: use tables.show(...) (raw Markdown renders as pipes)"
+    for m in __import__("re").finditer(r"plt\.subplots\(\s*(\d+)\s*,\s*(\d+)", src):
+        assert int(m.group(2)) <= 3, f"{path.name}: plt.subplots({m.group(1)}, {m.group(2)}): use plotting.panels"
+
+
+def test_merge_parameters_leaves_one_cell_with_the_injected_values():
+    nb = {"cells": [{"cell_type": "code", "metadata": {"tags": ["parameters", "remove-cell"]},
+                     "source": ['profile = "book"']},
+                    {"cell_type": "code", "metadata": {"tags": ["injected-parameters"]},
+                     "source": ["# Parameters\n", 'profile = "smoke"\n']},
+                    {"cell_type": "code", "metadata": {}, "source": ["print(profile)"]}]}
+    out = notebooks.merge_parameters(nb)
+    assert len(out["cells"]) == 2
+    assert "".join(out["cells"][0]["source"]).strip().endswith('profile = "smoke"')
+    assert out["cells"][0]["metadata"]["tags"] == ["parameters", "remove-cell"]
+    assert notebooks.merge_parameters({"cells": []}) == {"cells": []}

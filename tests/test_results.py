@@ -87,3 +87,46 @@ def test_book_results_equal_the_committed_ones(rel):
     diff = differences(now, committed)
     assert not diff, (f"{rel} made by this code differs from the committed one ({len(diff)} values, first: "
                       f"{'; '.join(diff[:3])}); rebuild with `bash scripts/book` and commit results/book/")
+
+
+def _strings(obj):
+    if isinstance(obj, dict):
+        for v in obj.values():
+            yield from _strings(v)
+    elif isinstance(obj, list):
+        for v in obj:
+            yield from _strings(v)
+    elif isinstance(obj, str):
+        yield obj
+
+
+@pytest.mark.parametrize("rel", _tracked_results() or ["results/book/table1.json"])
+def test_results_name_no_folder_of_the_machine(rel):
+    """Paths in a results file are relative to the project: nothing names the machine that made it."""
+    f = ROOT / rel
+    if not f.exists():
+        skip_or_fail(f"{rel} is missing")
+    absolute = [s for s in _strings(json.loads(f.read_text())) if s.startswith("/")]
+    assert not absolute, f"{rel}: absolute paths {absolute[:3]}"
+    md = f.with_suffix(".md")
+    if md.exists():
+        assert str(ROOT) not in md.read_text(), f"{md.name} names the clone's folder {ROOT}"
+
+
+@pytest.mark.parametrize("rel", _tracked_results() or ["results/book/table1.json"])
+def test_results_cite_the_exact_checkpoints(rel):
+    """provenance.checkpoints holds the SHA-256 of every checkpoint the file names, and it matches the file."""
+    from adapgrasp_lite import fileio, results
+
+    f = ROOT / rel
+    if not f.exists():
+        skip_or_fail(f"{rel} is missing")
+    data = json.loads(f.read_text())
+    prov = data.get("provenance")
+    if not isinstance(prov, dict) or rel.endswith("report.json"):
+        pytest.skip(f"{rel} records no provenance of its own checkpoints")
+    named = set(results.checkpoint_files({k: v for k, v in data.items() if k != "provenance"}))
+    assert set(prov.get("checkpoints", {})) == named, f"{rel}: digests for {sorted(prov.get('checkpoints', {}))}, " \
+                                                      f"names {sorted(named)}"
+    for path, digest in prov["checkpoints"].items():
+        assert fileio.sha256_file(ROOT / path) == digest, f"{rel}: {path} is not the checkpoint that made it"

@@ -16,7 +16,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-import pybullet as p
+from .bullet import p
 import pybullet_data
 
 PANDA_URDF = "franka_panda/panda.urdf"
@@ -372,18 +372,14 @@ def _with_current_poses(scene: dict, world, bodies) -> dict:
     return sc
 
 
-def frame_strip(frames, columns: int = 4, path=None):
+def frame_strip(frames, columns: int = 3, path=None):
     """Lay out frames in a grid with captions (matplotlib); optionally save a PNG atomically. Returns the Figure."""
-    import matplotlib.pyplot as plt
+    from . import fileio, plotting
 
-    from . import fileio
-
-    n = len(frames)
-    rows = max(1, int(np.ceil(n / columns)))
-    fig, axes = plt.subplots(rows, columns, figsize=(3.2 * columns, 2.6 * rows), squeeze=False)
-    for ax in axes.ravel():
+    fig, axes = plotting.panels(max(1, len(frames)), max_columns=columns, panel_size=(4.2, 3.3))
+    for ax in axes:
         ax.axis("off")
-    for ax, f in zip(axes.ravel(), frames):
+    for ax, f in zip(axes, frames):
         ax.imshow(f.image)
         ax.set_title(f.caption, fontsize=8)
     fig.tight_layout()

@@ -209,17 +209,37 @@ def ship_run(run: Path, data, threads: int = 1, wall_s: float | None = None, kee
     return record
 
 
+# Folders the build itself writes into while it runs: a change there says nothing about the code
+# that made a result, so it does not make the recorded commit "-dirty".
+BUILD_OUTPUTS = ("results",)
+
+
 def git_commit() -> str:
-    """The current git commit (with '-dirty' if the tree has changes), or 'unknown'."""
+    """The current git commit, with '-dirty' if tracked files outside BUILD_OUTPUTS changed; else 'unknown'."""
     try:
         root = home()
         sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
                              check=True).stdout.strip()
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], cwd=root,
-                               capture_output=True, text=True).stdout.strip()
+        excluded = [f":(exclude){d}" for d in BUILD_OUTPUTS]
+        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".", *excluded],
+                               cwd=root, capture_output=True, text=True).stdout.strip()
         return sha + ("-dirty" if dirty else "")
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
+
+
+def project_relative(path) -> str:
+    """`path` relative to the project root (POSIX separators) when it lies inside it, else unchanged.
+
+    Results and pages name files this way, so no folder of the machine that built them shows.
+    """
+    p = Path(path)
+    if not p.is_absolute():
+        return p.as_posix()
+    try:
+        return p.resolve().relative_to(home().resolve()).as_posix()
+    except ValueError:
+        return str(path)
 
 
 def dataset_settings(data_dir) -> dict:

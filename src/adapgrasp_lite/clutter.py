@@ -111,7 +111,7 @@ class ClutterWorld:
     """A tray of piled objects under a top-down camera. Use as a context manager (disconnects)."""
 
     def __init__(self, seed: int, n_objects: int = 10, config: WorldConfig = WorldConfig()):
-        import pybullet as p
+        from .bullet import p
 
         self.p = p
         self.config = config
@@ -862,17 +862,20 @@ def marker_robustness(reps: int = 12, seed: int = 0, background=None) -> dict:
 
 def plot_robustness(rob: dict, ax=None):
     """Four panels: detection rate vs marker size, tilt, motion blur and noise."""
-    import matplotlib.pyplot as plt
+    from . import plotting
 
     labels = {"size_px": "marker side (pixels)", "tilt_deg": "tilt (degrees)", "blur_px": "motion blur (pixels)",
               "noise_sigma": "noise sigma (grey levels)"}
-    fig, axes = plt.subplots(1, 4, figsize=(14, 3), sharey=True) if ax is None else (None, ax)
+    fig, axes = plotting.panels(4, max_columns=2, panel_size=(5.0, 3.2)) if ax is None else (None, ax)
     for a, (k, lab) in zip(axes, labels.items()):
         a.plot(rob["values"][k], rob["rates"][k], "o-")
         a.set_xlabel(lab)
         a.set_ylim(-0.05, 1.05)
         a.grid(alpha=0.3)
-    axes[0].set_ylabel(f"detection rate ({rob['reps']} per point)")
+    for a in axes:
+        a.set_ylabel(f"detection rate ({rob['reps']} per point)")
+    if fig is not None:
+        fig.tight_layout()
     return fig
 
 
@@ -904,14 +907,11 @@ def results_path(name: str, profile: str) -> Path:
 
 
 def _write(name: str, profile: str, table: dict, markdown: str, command: str, seeds, started: float) -> Path:
-    from . import artifacts, fileio
+    from . import artifacts, results
 
     table = dict(table)
     table["provenance"] = artifacts.provenance(command, profile, seeds, started=started)
-    path = results_path(name, profile)
-    fileio.write_json(path, table)
-    fileio.write_text(path.with_suffix(".md"), markdown + "\n")
-    return path
+    return results.write(results_path(name, profile), table, markdown + "\n")
 
 
 def _command(which: str, profile: str, detectors, trials, command):

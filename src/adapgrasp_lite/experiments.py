@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import artifacts, camera, fileio, profiles
+from . import artifacts, camera, profiles, results
 
 # name -> "module:function(args) -> int"
 EXPERIMENTS = {
@@ -360,12 +360,12 @@ def run_trials(specs, workers: int = 2, progress: bool = True, desc: str = "tria
         return list(tqdm(it, total=len(specs), desc=desc, disable=not progress))
 
 
-def count_outcomes(results) -> dict:
-    """{'unstable', 'damaged', 'success', 'no_grasp', 'trials', 'accuracy'} over trial results."""
+def count_outcomes(trials) -> dict:
+    """{'unstable', 'damaged', 'success', 'no_grasp', 'trials', 'accuracy'} over trial results `trials`."""
     c = {"unstable": 0, "damaged": 0, "success": 0, "no_grasp": 0}
-    for r in results:
+    for r in trials:
         c[r["outcome"]] += 1
-    n = len(results)
+    n = len(trials)
     c["trials"] = n
     c["accuracy"] = 100.0 * c["success"] / n if n else float("nan")
     return c
@@ -381,10 +381,7 @@ def results_dir(profile: str) -> Path:
 
 def write_results(name: str, profile: str, payload: dict, markdown: str) -> Path:
     """Write results/<profile>/<name>.json and .md atomically; returns the JSON path."""
-    out = results_dir(profile) / f"{name}.json"
-    fileio.write_json(out, payload)
-    fileio.write_text(out.with_suffix(".md"), markdown)
-    return out
+    return results.write(results_dir(profile) / f"{name}.json", payload, markdown)
 
 
 def load_results(name: str, profile: str) -> dict:
@@ -394,13 +391,6 @@ def load_results(name: str, profile: str) -> dict:
         raise FileNotFoundError(f"{f} does not exist: run `adapgrasp sim {name} --profile {profile}`")
     return json.loads(f.read_text())
 
-
-def markdown_table(header, rows) -> str:
-    """A GitHub-style Markdown table from a header list and row lists."""
-    fmt = lambda v: f"{v:.1f}" if isinstance(v, float) else str(v)
-    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
-    lines += ["| " + " | ".join(fmt(v) for v in r) + " |" for r in rows]
-    return "\n".join(lines) + "\n"
 
 
 # --------------------------------------------------------------------------------------------
@@ -571,7 +561,7 @@ def annotation_error_table(trials, label: str) -> str:
         m = {k: float(np.mean([abs(e[k]) if k in ("centre_px", "angle_deg") else e[k] for e in errs])) for k in errs[0]}
         rows.append([oc, len(errs), f"{m['centre_px']:.1f}", f"{m['angle_deg']:.1f}", f"{m['w_px']:+.1f}",
                      f"{m['fgw_px']:+.1f}", f"{m['gaw']:+.2f}"])
-    return markdown_table(["outcome", "trials", "centre (px)", "angle (°)", "w error (px)", "FGW error (px)",
+    return results.markdown_table(["outcome", "trials", "centre (px)", "angle (°)", "w error (px)", "FGW error (px)",
                            "GAW error"], rows)
 
 
@@ -590,7 +580,7 @@ def table5_markdown(t: dict) -> str:
         rows.append([name, c["unstable"], c["damaged"], c["success"], c["no_grasp"],
                      f"{c['accuracy']:.1f} ({c['success']}/{c['trials']})",
                      f"{100 * pp['success'] / pp['trials']:.1f} ({pp['success']}/{pp['trials']})"])
-    return markdown_table(["Method", "Unstable", "Damaged", "Success", "No grasp", "Accuracy (%)", "Paper (%)"], rows)
+    return results.markdown_table(["Method", "Unstable", "Damaged", "Success", "No grasp", "Accuracy (%)", "Paper (%)"], rows)
 
 
 def table4_markdown(t: dict) -> str:
@@ -600,7 +590,7 @@ def table4_markdown(t: dict) -> str:
         rows.append([name, c["success"], c["trials"] - c["success"], c["damaged"], c["unstable"], c["no_grasp"],
                      f"{c['accuracy']:.1f} ({c['success']}/{c['trials']})",
                      f"{100 * pp['success'] / pp['trials']:.0f} ({pp['success']}/{pp['trials']})"])
-    return markdown_table(["Method", "Success", "Failure", "of which damaged", "unstable", "no grasp",
+    return results.markdown_table(["Method", "Success", "Failure", "of which damaged", "unstable", "no grasp",
                            "Accuracy (%)", "Paper (%)"], rows)
 
 
@@ -618,7 +608,7 @@ def figure_summary(f: dict) -> list:
 
 
 def figure_markdown(f: dict) -> str:
-    return markdown_table(["Object", "Column", "Outcome(s)", "Peak force (N)", "Damage limit (N)"], figure_summary(f))
+    return results.markdown_table(["Object", "Column", "Outcome(s)", "Peak force (N)", "Damage limit (N)"], figure_summary(f))
 
 
 # --------------------------------------------------------------------------------------------
@@ -717,7 +707,7 @@ def run_named(name: str, profile: str, model: str | None = None, trials: int | N
     if write:
         slim = {**payload, "trials": [_slim(r) for r in payload["trials"]]}
         fname = name + ("-oracle" if model == ORACLE else "") + tag   # the control never overwrites the model's
-        payload["results_file"] = str(write_results(fname, profile, slim, md))
+        payload["results_file"] = artifacts.project_relative(write_results(fname, profile, slim, md))
     payload["markdown"] = md
     return payload
 

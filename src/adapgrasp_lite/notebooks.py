@@ -15,9 +15,13 @@ Conventions:
   removes any earlier copy and leaves `<out>/NN_name.failed.ipynb` (with the error in its
   outputs) for inspection.
 - `<out>/timings.json` records the seconds each notebook took in the last run.
+- The executed copy has one parameters cell, holding the values that ran: papermill adds its
+  own "injected-parameters" cell after the notebook's; `merge_parameters` folds it into the
+  notebook's cell (keeping that cell's tags), so a reader never sees two disagreeing values.
 """
 from __future__ import annotations
 
+import json
 import os
 import sys
 import time
@@ -85,6 +89,26 @@ def _describe_failure(path: Path, exc: Exception) -> str:
     return f"{path.name} failed in cell {index} of the executed copy{first_line}: {ename}: {message}"
 
 
+def merge_parameters(nb: dict) -> dict:
+    """Fold papermill's "injected-parameters" cell into the notebook's "parameters" cell.
+
+    Args:
+        nb: an executed notebook as a JSON dict (nbformat 4).
+    Returns:
+        `nb`, changed in place: the "parameters" cell's source is the injected source, the
+        injected cell is removed. A notebook without both cells is returned unchanged.
+    """
+    tags = lambda c: c.get("metadata", {}).get("tags", [])
+    cells = nb.get("cells", [])
+    params = next((c for c in cells if "parameters" in tags(c)), None)
+    injected = next((c for c in cells if "injected-parameters" in tags(c)), None)
+    if params is None or injected is None:
+        return nb
+    params["source"] = injected["source"]
+    nb["cells"] = [c for c in cells if c is not injected]
+    return nb
+
+
 def run_notebook(path, out, profile: str = "book", timeout: int | None = DEFAULT_TIMEOUT) -> Path:
     """Execute one notebook with papermill, with parameter `profile`.
 
@@ -119,6 +143,8 @@ def run_notebook(path, out, profile: str = "book", timeout: int | None = DEFAULT
                 out.unlink()
             saved = f" (outputs up to the error: {failed})" if failed.exists() else ""
             raise NotebookError(_describe_failure(path, exc) + saved) from exc
+        executed = json.loads(Path(tmp).read_text())
+        Path(tmp).write_text(json.dumps(merge_parameters(executed), indent=1, ensure_ascii=False) + "\n")
     return out
 
 

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import artifacts, fileio, profiles
+from . import artifacts, profiles, results
 
 TABLES = ("table1", "table2", "table3")
 MODELS = ("ggcnn", "grcnn", "tfgrasp", "adapgrasp")
@@ -281,10 +281,8 @@ def to_markdown(res: dict) -> str:
 def write(res: dict) -> tuple[Path, Path]:
     """Write `results_dir(profile)/<table>.json` and `.md` atomically; return the two paths."""
     d = results_dir(res["profile"])
-    j, m = d / f"{res['table']}.json", d / f"{res['table']}.md"
-    fileio.write_json(j, res)
-    fileio.write_text(m, to_markdown(res))
-    return j, m
+    j = results.write(d / f"{res['table']}.json", res, to_markdown(res))
+    return j, j.with_suffix(".md")
 
 
 def load(table: str, profile: str) -> dict | None:
@@ -442,24 +440,27 @@ def example_predictions(profile: str, n_images: int = 3, seed: int = 0, threshol
     return images, gts, preds
 
 
-def plot_predictions(images, gts, preds: dict, size: float = 3.0):
-    """A grid: one row per image, the labels then each model's predictions (GAW colours, FGW jaws)."""
+def plot_predictions(images, gts, preds: dict, size: float = 3.6):
+    """A grid: one row per source (the labels, then each model), one column per image (at most three).
+
+    Each panel draws the grasps in GAW colours with FGW jaws; the row's name is in each title.
+    """
     import matplotlib.pyplot as plt
 
-    from . import grasp
+    from . import grasp, plotting
 
-    cols = ["labels"] + list(preds)
-    fig, axes = plt.subplots(len(images), len(cols), figsize=(size * len(cols), size * 0.75 * len(images)),
+    images = list(images)[:plotting.MAX_COLUMNS]
+    rows = ["labels"] + list(preds)
+    fig, axes = plt.subplots(len(rows), len(images), figsize=(size * 1.33 * len(images), size * len(rows)),
                              squeeze=False)
-    for i, im in enumerate(images):
-        for j, c in enumerate(cols):
+    for j, im in enumerate(images):
+        for i, c in enumerate(rows):
             ax = axes[i, j]
             ax.imshow(im)
-            g = gts[i] if c == "labels" else preds[c][i]["grasps"]
+            g = gts[j] if c == "labels" else preds[c][j]["grasps"]
             if len(g):
                 grasp.plot_grasps(ax, g, linewidth=0.8)
             ax.set_axis_off()
-            if i == 0:
-                ax.set_title(c if c == "labels" else DISPLAY[c], fontsize=9)
+            ax.set_title(f"{'labels' if c == 'labels' else DISPLAY[c]}, image {j + 1}", fontsize=9)
     fig.tight_layout()
     return fig

@@ -25,7 +25,7 @@ import math
 from dataclasses import asdict, dataclass, field
 
 import numpy as np
-import pybullet as p
+from .bullet import p
 
 from . import camera
 

@@ -73,8 +73,10 @@ def plot(c: dict, axes=None):
     """Draw Fig. 2f-h: objects per image, objects per category, grasps per GAW level; returns the figure."""
     import matplotlib.pyplot as plt
 
-    if axes is None:
-        fig, axes = plt.subplots(1, 3, figsize=(15, 3.8), gridspec_kw={"width_ratios": [1, 3, 1]})
+    if axes is None:  # the 22 categories get the whole width; the two small panels share a row below
+        fig = plt.figure(figsize=(11, 7.6))
+        gs = fig.add_gridspec(2, 2, height_ratios=[1, 1])
+        axes = [fig.add_subplot(gs[1, 0]), fig.add_subplot(gs[0, :]), fig.add_subplot(gs[1, 1])]
     else:
         fig = axes[0].figure
     k = list(c["objects_per_image"])

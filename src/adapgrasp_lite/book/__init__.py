@@ -1,0 +1,1 @@
+"""What the rendered book needs beyond the library: tables as HTML, the reproduction report."""
