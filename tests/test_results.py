@@ -128,5 +128,5 @@ def test_results_cite_the_exact_checkpoints(rel):
     named = set(results.checkpoint_files({k: v for k, v in data.items() if k != "provenance"}))
     assert set(prov.get("checkpoints", {})) == named, f"{rel}: digests for {sorted(prov.get('checkpoints', {}))}, " \
                                                       f"names {sorted(named)}"
-    for path, digest in prov["checkpoints"].items():
+    for path, digest in prov.get("checkpoints", {}).items():
         assert fileio.sha256_file(ROOT / path) == digest, f"{rel}: {path} is not the checkpoint that made it"
