@@ -1,0 +1,49 @@
+"""The one way a command fails: `adapgrasp <cmd>: <what> (<path or field>)` on one line of stderr.
+
+Exit status 1 for bad input, a bad output location or a failure of the work; 2 for a usage
+error (`UsageError`: a flag value out of range, an unknown name). `cli.main` catches whatever
+a command lets escape and reports it through `fail`, so no command ends in a traceback;
+ADAPGRASP_TRACEBACK=1 re-raises instead (for debugging).
+"""
+from __future__ import annotations
+
+import os
+import sys
+
+
+class UsageError(ValueError):
+    """A command-line value that is out of range or unknown: exit status 2."""
+
+
+def one_line(text) -> str:
+    """`text` with its lines joined by '; ' and runs of blanks collapsed (never empty)."""
+    parts = [" ".join(s.split()) for s in str(text).splitlines()]
+    return "; ".join(p for p in parts if p) or "failed"
+
+
+def describe(exc: BaseException) -> str:
+    """A one-line description of an exception: an OSError as `what (path)`, others by message."""
+    if isinstance(exc, OSError) and exc.strerror:
+        what = exc.strerror
+        where = exc.filename
+        if exc.filename2 is not None:
+            where = f"{exc.filename} -> {exc.filename2}"
+        return one_line(f"{what} ({where})" if where is not None else what)
+    if isinstance(exc, RecursionError):
+        return "input nested too deeply to process"
+    msg = str(exc).strip()
+    if isinstance(exc, (KeyError, IndexError)) or not msg:
+        return one_line(f"{type(exc).__name__}: {msg}" if msg else type(exc).__name__)
+    return one_line(msg)
+
+
+def fail(command: str, message, rc: int = 1) -> int:
+    """Print `adapgrasp <command>: <message>` as one line on stderr and return `rc`."""
+    text = describe(message) if isinstance(message, BaseException) else one_line(message)
+    print(f"adapgrasp {command}: {text}", file=sys.stderr, flush=True)
+    return rc
+
+
+def traceback_wanted() -> bool:
+    """ADAPGRASP_TRACEBACK set to anything but '', '0', 'false': let exceptions through."""
+    return os.environ.get("ADAPGRASP_TRACEBACK", "").strip().lower() not in ("", "0", "false")
