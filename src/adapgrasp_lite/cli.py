@@ -51,6 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--epochs", type=int, default=None, help="override the profile's epochs")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--resume", action="store_true")
+    t.add_argument("--force", action="store_true", help="clear a run folder that holds another run and train anew")
     t.add_argument("--no-dn", action="store_true", help="disable grasp noise queries (ablation)")
     t.add_argument("--no-fgw-gaw", action="store_true", help="train on rectangles only (uniform GAW, FGW = w)")
     t.set_defaults(func=_call("train:main"))
@@ -78,7 +79,8 @@ def build_parser() -> argparse.ArgumentParser:
     sm = sub.add_parser("sim", help="simulated robot experiments")
     sm.add_argument("experiment", help="table4 | table5 | fig5 | fig6 | safety-table1 | safety-table2")
     sm.add_argument("--model", default=None, help="checkpoint (default: the profile's trained model), "
-                    "or 'oracle' to use the scene's own annotation as the detector (control)")
+                    "or 'oracle' to use the scene's own annotation as the detector (control; table4, table5, "
+                    "fig5, fig6)")
     sm.add_argument("--profile", default="book")
     sm.add_argument("--trials", type=int, default=None)
     sm.add_argument("--workers", type=int, default=2)
@@ -102,12 +104,38 @@ def build_parser() -> argparse.ArgumentParser:
     return p
 
 
+def _command_name(args) -> str:
+    """'data check', 'train', 'sim' ...: the words that name the command in its error lines."""
+    sub = getattr(args, "data_command", None)
+    return f"{args.command} {sub}" if sub else args.command
+
+
+def _safe_streams() -> None:
+    """Print paths that are not valid UTF-8 (surrogate escapes) with backslashes, not a crash."""
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.reconfigure(errors="backslashreplace")
+        except (AttributeError, ValueError, OSError):
+            pass
+
+
 def main(argv=None) -> int:
+    """Parse `argv` and run the command; any failure is one line (`errors.fail`), never a traceback."""
+    from . import errors
+
     args = build_parser().parse_args(argv)
+    _safe_streams()
+    name = _command_name(args)
     try:
         rc = args.func(args)
     except KeyboardInterrupt:
         return 130
+    except SystemExit:
+        raise
+    except Exception as e:  # the last net: one line naming what failed (ADAPGRASP_TRACEBACK=1 to see more)
+        if errors.traceback_wanted():
+            raise
+        return errors.fail(name, e, 2 if isinstance(e, errors.UsageError) else 1)
     return int(rc or 0)
 
 
