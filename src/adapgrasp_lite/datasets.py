@@ -20,14 +20,13 @@ from __future__ import annotations
 import json
 import math
 import re
-import sys
 from pathlib import Path
 
 import numpy as np
 import torch
 import torch.utils.data
 
-from . import fileio, grasp
+from . import errors, fileio, grasp
 
 SPLITS = ("train", "val", "test", "unseen")
 N_CATEGORY_IDS = 23  # ids 0..22 as in the official configuration
@@ -69,8 +68,12 @@ def _parse_grasp(row):
         return None, f"a grasp needs 7 values {list(LABEL_FIELDS)}, got {len(row)}"
     for name, v in zip(LABEL_FIELDS, row):
         if isinstance(v, bool) or not isinstance(v, (int, float)):
-            return None, f"{name} is not a number: {v!r}"
-        if not math.isfinite(v):
+            return None, f"{name} is not a number: {_short(v)}"
+        try:
+            finite = math.isfinite(v)
+        except OverflowError:  # an integer beyond float range (JSON allows any number of digits)
+            return None, f"{name} is too large: {_short(v)}"
+        if not finite:
             return None, f"{name} is not finite: {v!r}"
     x, y, wi, we, h, angle, rank = (float(v) for v in row)
     if wi <= 0:
@@ -85,6 +88,15 @@ def _parse_grasp(row):
         return None, f"rank must be an integer 1..4, got {row[6]!r}"
     return np.array([x, y, wi, h, float(grasp.fold_angle(np.radians(angle))), we,
                      float(grasp.rank_to_gaw(rank))]), None
+
+
+def _short(v, limit: int = 60) -> str:
+    """repr(v) cut to `limit` characters (a label value may be a huge number or a deep list)."""
+    try:
+        r = repr(v)
+    except (RecursionError, ValueError):
+        r = f"<{type(v).__name__}>"
+    return r if len(r) <= limit else r[:limit - 3] + "..."
 
 
 def _parse_label(obj, path):
@@ -118,14 +130,23 @@ def _parse_label(obj, path):
 
 
 def _read_json(path):
+    """The decoded JSON of a regular file; DatasetError naming the file for anything else
+    (unreadable, not a regular file, not UTF-8, not JSON, numbers beyond Python's digit limit,
+    nesting beyond the recursion limit)."""
     try:
-        text = Path(path).read_text()
-    except (OSError, UnicodeDecodeError) as e:
-        raise DatasetError(path, message=f"cannot read: {e}") from None
+        text = fileio.read_text(path)
+    except UnicodeDecodeError as e:
+        raise DatasetError(path, message=f"cannot read: not UTF-8 text ({e.reason} at byte {e.start})") from None
+    except OSError as e:
+        raise DatasetError(path, message=f"cannot read: {e.strerror or e}") from None
     try:
         return json.loads(text)
     except json.JSONDecodeError as e:
         raise DatasetError(path, message=f"not valid JSON: {e}") from None
+    except RecursionError:
+        raise DatasetError(path, message="not valid JSON here: nested too deeply") from None
+    except ValueError as e:  # e.g. an integer with more digits than Python converts
+        raise DatasetError(path, message=f"not valid JSON here: {str(e).splitlines()[0]}") from None
 
 
 def load_adapgrasp_label(path, return_instances: bool = False):
@@ -188,9 +209,11 @@ def _numbers(path, lineno: int, line: str, sep, n: int) -> list[float]:
 def _read_lines(path) -> list[tuple[int, str]]:
     """Non-empty lines with their 1-based numbers."""
     try:
-        text = Path(path).read_text()
-    except (OSError, UnicodeDecodeError) as e:
-        raise DatasetError(path, message=f"cannot read: {e}") from None
+        text = fileio.read_text(path)
+    except UnicodeDecodeError as e:
+        raise DatasetError(path, message=f"cannot read: not UTF-8 text ({e.reason} at byte {e.start})") from None
+    except OSError as e:
+        raise DatasetError(path, message=f"cannot read: {e.strerror or e}") from None
     return [(i + 1, ln.strip()) for i, ln in enumerate(text.splitlines()) if ln.strip()]
 
 
@@ -237,6 +260,111 @@ def load_jacquard_grasps(path) -> np.ndarray:
     return np.array(rows, dtype=np.float64) if rows else grasp.empty()
 
 
+# ---- dataset.json: completeness and the file manifest ------------------------------------------
+# A generated dataset's `dataset.json` holds its settings, `complete` (false while a generation
+# runs or after one was cut short) and `files`: {relative path: [size in bytes, hex SHA-256]} of
+# every file the generator wrote. A folder without dataset.json (the official dataset) has
+# nothing to verify here.
+
+META = "dataset.json"
+
+
+def read_meta(root):
+    """The object in ROOT/dataset.json, or None when there is none; DatasetError naming the file
+    when it is not a JSON object."""
+    f = Path(root) / META
+    if not f.exists() and not f.is_symlink():
+        return None
+    obj = _read_json(f)
+    if not isinstance(obj, dict):
+        raise DatasetError(f, message=f"must hold a JSON object, got {type(obj).__name__}")
+    return obj
+
+
+def generate_command(root, meta: dict) -> str:
+    """The `adapgrasp data generate` line that completes or repairs the dataset of `meta`."""
+    st = meta.get("settings") if isinstance(meta.get("settings"), dict) else {}
+    cmd = f"adapgrasp data generate --out {root}"
+    if "images" in st:
+        cmd += f" --images {st['images']}"
+    if "seed" in st:
+        cmd += f" --seed {st['seed']}"
+    return cmd
+
+
+def file_record(path) -> list:
+    """[size, hex SHA-256] of a regular file: its entry in the manifest."""
+    data = fileio.read_bytes(path)
+    import hashlib
+
+    return [len(data), hashlib.sha256(data).hexdigest()]
+
+
+def damaged_files(root, meta: dict, hashes: bool = True) -> list[tuple[str, str]]:
+    """(relative path, what is wrong) for each file of the manifest that is missing, not a regular
+    file, of another size or (with `hashes`) of other bytes than recorded."""
+    root = Path(root)
+    files = meta.get("files")
+    if not isinstance(files, dict):
+        return []
+    out = []
+    for rel, rec in sorted(files.items()):
+        p = root / rel
+        if not (isinstance(rec, list) and len(rec) == 2):
+            out.append((rel, "bad manifest entry"))
+            continue
+        try:
+            st = p.stat()
+        except OSError:
+            out.append((rel, "missing"))
+            continue
+        if not fileio.is_regular(p):
+            out.append((rel, "not a regular file"))
+        elif st.st_size != rec[0]:
+            out.append((rel, f"{st.st_size} bytes, {rec[0]} recorded"))
+        elif hashes:
+            try:
+                ok = file_record(p)[1] == rec[1]
+            except OSError as e:
+                out.append((rel, f"unreadable: {e.strerror or e}"))
+                continue
+            if not ok:
+                out.append((rel, "content differs from its recorded SHA-256"))
+    return out
+
+
+def meta_problems(root, hashes: bool = True) -> list[str]:
+    """What `dataset.json` says is wrong with the folder, one line each (empty when nothing):
+    an unreadable dataset.json, an incomplete generation, damaged or missing files."""
+    root = Path(root)
+    try:
+        meta = read_meta(root)
+    except DatasetError as e:
+        return [str(e)]
+    if meta is None:
+        return []
+    f = root / META
+    if not meta.get("complete"):
+        return [f"{f}: incomplete dataset (its generation was interrupted or is running); "
+                f"complete it with `{generate_command(root, meta)}`"]
+    bad = damaged_files(root, meta, hashes=hashes)
+    lines = [f"{root / rel}: {why} (manifest {META})" for rel, why in bad]
+    if bad:
+        lines.append(f"{f}: {len(bad)} file(s) missing or damaged; repair them with `{generate_command(root, meta)}`")
+    return lines
+
+
+def require_complete(root, hashes: bool = False) -> None:
+    """Raise DatasetError (naming the file and the completing command) unless the dataset at
+    `root` is complete: `train` and `evaluate` call it before any work. Without `hashes` only
+    the sizes of the manifest are compared (a stat per file)."""
+    problems = meta_problems(root, hashes=hashes)
+    if problems:
+        raise DatasetError(Path(root) / META, message=problems[-1].split(": ", 1)[1] if len(problems) == 1
+                           else f"{len(problems) - 1} file(s) missing or damaged, e.g. {problems[0]}; repair "
+                                f"them with `{generate_command(root, read_meta(root) or {})}`")
+
+
 # ---- folder scan and `adapgrasp data check` -----------------------------------------------------
 
 def _visible(folder: Path, suffix: str) -> dict[str, Path]:
@@ -245,11 +373,14 @@ def _visible(folder: Path, suffix: str) -> dict[str, Path]:
 
 
 def _image_size(path: Path):
-    """(H, W) of an image, or None if it cannot be read."""
+    """((H, W), None) of an image, or (None, what is wrong) if it cannot be read or decoded."""
     import cv2
 
-    im = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
-    return None if im is None else im.shape[:2]
+    try:
+        im = fileio.imread(path, cv2.IMREAD_UNCHANGED)
+    except OSError as e:
+        return None, f"unreadable image: {e.strerror or e}"
+    return (None, "unreadable image") if im is None else (im.shape[:2], None)
 
 
 def scan_dataset(root) -> list[str]:
@@ -293,9 +424,9 @@ def _scan(root) -> tuple[list[str], dict]:
         for stem, ip in images.items():
             if stem not in labels:
                 problems.append(f"{ip}: no label {lab_dir.name}/{stem}.json")
-            size = _image_size(ip)
+            size, err = _image_size(ip)
             if size is None:
-                problems.append(f"{ip}: unreadable image")
+                problems.append(f"{ip}: {err}")
             else:
                 sizes[ip] = size
         for stem, lp in labels.items():
@@ -312,6 +443,7 @@ def _scan(root) -> tuple[list[str], dict]:
                 labelled.append((lp, obj, g, n_obj, images[stem]))
     if not found:
         problems.append(f"{root}: no {'/'.join(SPLITS)} folders (<split>_img/ and <split>_label/)")
+    problems.extend(meta_problems(root, hashes=True))
     # The common image size is the most frequent one; others are reported.
     if sizes:
         values = list(sizes.values())
@@ -339,18 +471,15 @@ def check_main(args) -> int:
     root = Path(args.path)
     if not root.is_dir():
         what = "not a directory" if root.exists() else "no such directory"
-        print(f"adapgrasp data check: {root}: {what}", file=sys.stderr)
-        return 2
+        return errors.fail("data check", f"{what} ({root})", 2)
     try:
         problems, counts = _scan(root)
     except OSError as e:
-        print(f"adapgrasp data check: {e}", file=sys.stderr)
-        return 2
+        return errors.fail("data check", e)
     for p in problems:
         print(p)
     if problems:
-        print(f"adapgrasp data check: {len(problems)} problem(s) in {root}", file=sys.stderr)
-        return 1
+        return errors.fail("data check", f"{len(problems)} problem(s) ({root})")
     print(f"{counts['images']} images, {counts['objects']} objects, {counts['grasps']} grasps")
     return 0
 
@@ -387,11 +516,26 @@ class AdapGraspDataset(torch.utils.data.Dataset):
         for stem, lp in labels.items():
             if stem not in images:
                 raise DatasetError(lp, message=f"missing image {img_dir.name}/{stem}.png")
+            if not fileio.is_regular(images[stem]):
+                raise DatasetError(images[stem], message="not a regular file")
             g, lab = load_adapgrasp_label(lp)
             self.items.append((stem, images[stem], g, lab))
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = int(epoch)
+
+    def verify_images(self) -> None:
+        """DatasetError naming the first image that is not a regular file or cannot be decoded:
+        `train` and `evaluate` call it before their work, so a bad image fails in seconds."""
+        import cv2
+
+        for _, ip, _, _ in self.items:
+            try:
+                im = fileio.imread(ip, cv2.IMREAD_COLOR)
+            except OSError as e:
+                raise DatasetError(ip, message=f"cannot read: {e.strerror or e}") from None
+            if im is None:
+                raise DatasetError(ip, message="unreadable image")
 
     def __len__(self) -> int:
         return len(self.items)
@@ -406,7 +550,10 @@ class AdapGraspDataset(torch.utils.data.Dataset):
         import cv2
 
         stem, ip, g, lab = self.items[index]
-        bgr = cv2.imread(str(ip), cv2.IMREAD_COLOR)
+        try:
+            bgr = fileio.imread(ip, cv2.IMREAD_COLOR)
+        except OSError as e:
+            raise DatasetError(ip, message=f"cannot read: {e.strerror or e}") from None
         if bgr is None:
             raise DatasetError(ip, message="unreadable image")
         rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)

@@ -8,10 +8,13 @@ Per split S in train, val, test, unseen and image NNNN:
     S_mask/NNNN.png     uint8 instance ids (0 background, i = i-th object of the scene JSON)
     S_scene/NNNN.json   the scene (camera, objects, profiles, grasps in world and pixels)
 
-and `dataset.json` at the top (settings, counts, `complete`). Image i of a dataset is drawn from
+and `dataset.json` at the top (settings, counts, `complete`, and `files`: the size and SHA-256 of
+every file, `datasets.damaged_files`). Image i of a dataset is drawn from
 its own generator seeded by (seed, i), so the bytes do not depend on the number of workers or on
 which images were made before. Each file is written atomically and the label last, so an image
 counts as done exactly when its label exists; an interrupted run resumes where it stopped.
+Rerunning on a complete dataset verifies every file against `files` and makes again exactly the
+images with a missing or damaged file.
 """
 from __future__ import annotations
 
@@ -19,8 +22,6 @@ import io
 import json
 import multiprocessing as mp
 import os
-import sys
-from contextlib import contextmanager
 from pathlib import Path
 
 import cv2
@@ -156,42 +157,83 @@ def _clean_temporaries(root: Path) -> None:
                         f.unlink()
 
 
-@contextmanager
-def _exclusive(root: Path):
-    """Hold an exclusive lock beside `root` (`.<name>.lock`): concurrent generators of one folder
-    (two chapters calling `artifacts.ensure_dataset` at once) run one after the other."""
-    import fcntl
-
-    root.parent.mkdir(parents=True, exist_ok=True)
-    with open(root.parent / f".{root.name}.lock", "w") as fh:
-        fcntl.flock(fh, fcntl.LOCK_EX)
-        try:
-            yield
-        finally:
-            fcntl.flock(fh, fcntl.LOCK_UN)
+LOCK_NAME = ".generate.lock"   # inside the output folder; not part of the dataset
 
 
-def generate(out_dir, images: int = 3000, seed: int = 0, workers: int | None = None, progress: bool = True) -> Path:
+def check_request(images: int, seed: int, workers=None) -> None:
+    """UsageError naming the flag for an image count, seed or worker count out of range."""
+    from ..errors import UsageError
+
+    if int(images) < 1:
+        raise UsageError(f"--images must be >= 1, got {images}")
+    if int(seed) < 0:
+        raise UsageError(f"--seed must be >= 0, got {seed}")
+    if workers is not None and int(workers) < 1:
+        raise UsageError(f"--workers must be >= 1, got {workers}")
+
+
+def generate(out_dir, images: int = 3000, seed: int = 0, workers: int | None = None, progress: bool = True,
+             verify: str = "size") -> Path:
     """Generate AdapGrasp-Sim into `out_dir`; returns the folder.
 
-    Skips the work when `dataset.json` says a complete dataset with the same settings is there;
-    resumes an interrupted run with the same settings; refuses a folder holding other data.
-    A second call on the same folder while one runs waits for it (then usually skips).
+    Skips the work when `dataset.json` says a complete dataset with the same settings is there
+    and its files pass `verify` ("size": each file of the manifest exists with its recorded
+    size, a stat per file; "hash": also its SHA-256); else makes again exactly the images whose
+    files are missing or damaged. Resumes an interrupted run with the same settings; refuses a
+    folder holding other data. Arguments and the folder are checked before anything is written.
+    A second call on the same folder while one runs waits for it (the lock `.generate.lock`
+    lives inside the folder and is removed at the end), then usually skips.
     """
+    from .. import fileio
+
+    check_request(images, seed, workers)
     root = Path(out_dir)
-    with _exclusive(root):
-        return _generate(root, images, seed, workers, progress)
+    fileio.check_output_dir(root)
+    with fileio.folder_lock(root / LOCK_NAME, wait=True):
+        return _generate(root, images, seed, workers, progress, verify)
 
 
-def _generate(root: Path, images: int, seed: int, workers, progress: bool) -> Path:
+def manifest(root) -> dict:
+    """{relative path: [size, SHA-256]} of every file of the dataset's split folders."""
+    from ..datasets import file_record
+
+    root = Path(root)
+    out = {}
+    for split in SPLITS:
+        for k in KINDS:
+            d = root / f"{split}_{k}"
+            if d.is_dir():
+                for f in sorted(d.iterdir()):
+                    if not f.name.startswith("."):
+                        out[f"{d.name}/{f.name}"] = file_record(f)
+    return out
+
+
+def _damaged_images(root: Path, meta: dict, images: int, verify: str) -> set:
+    """Global indices of the images that have a file missing, or one the manifest says is damaged."""
+    from ..datasets import damaged_files
+
+    bad_rel = {rel for rel, _ in damaged_files(root, meta, hashes=(verify == "hash"))}
+    out = set()
+    for gi, (split, li) in enumerate(plan(images)):
+        ps = paths(root, split, li)
+        if any(f"{p.parent.name}/{p.name}" in bad_rel or not p.is_file() for p in ps.values()):
+            out.add(gi)
+    return out
+
+
+def _generate(root: Path, images: int, seed: int, workers, progress: bool, verify: str = "size") -> Path:
+    from ..datasets import DatasetError, read_meta
+
     want = settings(images, seed)
     meta_path = root / "dataset.json"
     stale = False
-    if meta_path.exists():
+    repair = None   # global indices to make again in a complete dataset
+    if meta_path.exists() or meta_path.is_symlink():
         try:
-            meta = json.loads(meta_path.read_text())
-        except json.JSONDecodeError as e:
-            raise ValueError(f"{meta_path}: not valid JSON ({e})") from None
+            meta = read_meta(root)
+        except DatasetError as e:
+            raise ValueError(str(e)) from None
         have = meta.get("settings") or {}
         if have != want:
             same_request = all(have.get(k) == want[k] for k in ("generator", "images", "seed"))
@@ -205,14 +247,16 @@ def _generate(root: Path, images: int, seed: int, workers, progress: bool) -> Pa
         elif meta.get("regenerating"):
             stale = True  # an interrupted regeneration: older files may remain, make them all again
         elif meta.get("complete"):
-            return root
-    elif root.exists() and any(root.iterdir()):
+            repair = _damaged_images(root, meta, images, verify)
+            if not repair and "files" in meta:
+                return root
+    elif root.exists() and any(f.name != LOCK_NAME for f in root.iterdir()):
         raise ValueError(f"{root} is not empty and has no dataset.json; choose an empty or new folder")
     root.mkdir(parents=True, exist_ok=True)
     _clean_temporaries(root)
     fileio.write_json(meta_path, {"settings": want, "complete": False, "regenerating": stale})
     jobs = [(str(root), seed, gi, split, li) for gi, (split, li) in enumerate(plan(images))
-            if stale or not is_complete(root, split, li)]
+            if stale or (gi in repair if repair is not None else not is_complete(root, split, li))]
     workers = min(2, os.cpu_count() or 1) if workers is None else int(workers)
     from tqdm import tqdm
 
@@ -232,17 +276,25 @@ def _generate(root: Path, images: int, seed: int, workers, progress: bool) -> Pa
     bar.close()
     from .stats import count
 
-    fileio.write_json(meta_path, {"settings": want, "complete": True, "counts": count(root)})
+    fileio.write_json(meta_path, {"settings": want, "complete": True, "counts": count(root),
+                                  "files": manifest(root)})
     return root
 
 
 def generate_main(args) -> int:
-    """`adapgrasp data generate --out DIR --images N --seed S [--workers W]`."""
+    """`adapgrasp data generate --out DIR --images N --seed S [--workers W]`: every existing
+    file is verified by its SHA-256 (`generate(verify="hash")`); a failure is one line."""
+    from .. import errors
+
+    cmd = "data generate"
     try:
-        root = generate(args.out, images=args.images, seed=args.seed, workers=args.workers, progress=True)
-    except ValueError as e:
-        print(f"adapgrasp data generate: {e}", file=sys.stderr)
-        return 2
+        check_request(args.images, args.seed, args.workers)
+        root = generate(args.out, images=args.images, seed=args.seed, workers=args.workers, progress=True,
+                        verify="hash")
+    except (errors.UsageError, fileio.OutputError) as e:   # a flag out of range: 2; an unwritable --out: 1
+        return errors.fail(cmd, e, 1 if isinstance(e, fileio.OutputError) else 2)
+    except ValueError as e:   # --out holds other data
+        return errors.fail(cmd, e, 2)
     meta = json.loads((root / "dataset.json").read_text())
     c = meta["counts"]["total"]
     print(f"{root}: {c['images']} images, {c['objects']} objects, {c['grasps']} grasps "

@@ -7,7 +7,6 @@ category distribution, GAW distribution.
 from __future__ import annotations
 
 import json
-import sys
 from collections import Counter
 from pathlib import Path
 
@@ -58,11 +57,29 @@ def count(root) -> dict:
             "gaw": {f"{k:.3f}": gaw[k] for k in sorted(gaw)}}
 
 
+class InvalidDataset(ValueError):
+    """`data check` found problems: `problems` lists them, one line each."""
+
+    def __init__(self, root, problems):
+        self.problems = list(problems)
+        super().__init__(f"{self.problems[0]} (and {len(self.problems) - 1} more problem(s); "
+                         f"see `adapgrasp data check {root}`)" if len(self.problems) > 1 else self.problems[0])
+
+
 def stats(root) -> dict:
-    """`count(root)` of an existing dataset folder (clear error when it holds no label folder)."""
+    """`count(root)` of an existing dataset folder that passes `adapgrasp data check`'s validation
+    (`datasets.scan_dataset`): InvalidDataset with its first problem otherwise, so that no NaN,
+    unknown id or truncated file is counted."""
+    from ..datasets import scan_dataset
+
     root = Path(root)
     if not root.is_dir():
         raise ValueError(f"{root}: no such folder")
+    if not any((root / f"{s}_label").is_dir() for s in SPLITS):
+        raise ValueError(f"{root}: no <split>_label folder (train_label, val_label, ...)")
+    problems = scan_dataset(root)
+    if problems:
+        raise InvalidDataset(root, problems)
     c = count(root)
     if not c["splits"]:
         raise ValueError(f"{root}: no <split>_label folder (train_label, val_label, ...)")
@@ -91,13 +108,27 @@ def plot(c: dict, axes=None):
     return fig
 
 
+PLOT_TYPES = ("png", "pdf", "svg", "jpg", "jpeg")
+
+
 def stats_main(args) -> int:
-    """`adapgrasp data stats DIR [--plot PNG]`: print counts, optionally draw the distributions."""
+    """`adapgrasp data stats DIR [--plot PNG]`: print counts, optionally draw the distributions.
+    The --plot file is checked before the dataset is read; a failure is one line."""
+    from .. import errors, fileio
+
+    cmd = "data stats"
+    plot_to = getattr(args, "plot", None)
     try:
+        if plot_to:
+            if Path(plot_to).suffix.lower().lstrip(".") not in PLOT_TYPES:
+                return errors.fail(cmd, f"--plot needs a file name ending in one of "
+                                        f"{', '.join('.' + t for t in PLOT_TYPES)} (--plot {plot_to})", 2)
+            fileio.check_output_file(plot_to)
         c = stats(args.path)
+    except (InvalidDataset, fileio.OutputError) as e:
+        return errors.fail(cmd, e, 1)
     except ValueError as e:
-        print(f"adapgrasp data stats: {e}", file=sys.stderr)
-        return 2
+        return errors.fail(cmd, e, 2)
     print(f"{'split':8s} {'images':>7s} {'objects':>8s} {'grasps':>8s}")
     for s, v in c["splits"].items():
         print(f"{s:8s} {v['images']:7d} {v['objects']:8d} {v['grasps']:8d}")
@@ -112,8 +143,6 @@ def stats_main(args) -> int:
         import matplotlib
 
         matplotlib.use("Agg")
-        from .. import fileio
-
         fig = plot(c)
         with fileio.atomic_path(args.plot) as tmp:
             fig.savefig(tmp, dpi=120)
