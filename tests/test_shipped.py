@@ -132,7 +132,7 @@ def test_shipped_checkpoint_of_other_settings_is_refused_with_the_retrain_comman
         profile, jobs, train, only = "smoke", 1, False, None
     assert artifacts.prepare_main(Args) == 1
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and err[0].startswith("error: ") and "adapgrasp prepare --profile smoke --train" in err[0]
+    assert len(err) == 1 and err[0].startswith("adapgrasp prepare: ") and "adapgrasp prepare --profile smoke --train" in err[0]
 
 
 def test_prepare_train_trains_and_ships_then_verifies(shipped_home, capsys):

@@ -254,7 +254,7 @@ def test_evaluate_and_predict_commands(tiny, tmp_path, capsys):
 
 def _one_line_error(capsys, *needles):
     err = capsys.readouterr().err.strip()
-    assert err.startswith("error: ") and "\n" not in err and "Traceback" not in err, err
+    assert err.startswith("adapgrasp ") and "\n" not in err and "Traceback" not in err, err
     for n in needles:
         assert n in err, err
 

@@ -9,7 +9,6 @@ from __future__ import annotations
 import datetime as _dt
 import os
 import subprocess
-import sys
 import time
 from pathlib import Path
 
@@ -109,8 +108,10 @@ def ensure_checkpoint(model: str, profile: str, tag: str = "", progress: bool = 
         train_missing = profile not in SHIPPED_PROFILES or model + tag not in run_names()
     if not train_missing:
         return verify_shipped(model, profile, tag, **train_options)
+    # replace_other: a run folder here is a cache of this code's runs; one of other settings
+    # (the code or a preset changed) is replaced, never continued
     return Path(train.train(model=model, data=data, out=run_dir(model, profile, tag), profile=profile,
-                            progress=progress, **train_options))
+                            progress=progress, replace_other=True, **train_options))
 
 
 def _half(state: dict) -> dict:
@@ -147,7 +148,9 @@ def ship_run(run: Path, data, threads: int = 1, wall_s: float | None = None, kee
     precision, with the measured gap recorded. Snapshots are kept only when `keep_snapshots`
     (default: the run folder's name is one of SNAPSHOT_RUNS), and never the last one, which holds
     the final weights again. `run.json` records the machine, threads, training time,
-    the commit and, per file, the precision and the measured metric gap.
+    the commit and, per file, the precision, the measured metric gap and the weights' SHA-256
+    (`train.weights_sha256`; `train.load_checkpoint` checks it, which covers the checkpoints
+    shipped before checkpoints carried their own digest).
     """
     import json
     import platform
@@ -178,7 +181,8 @@ def ship_run(run: Path, data, threads: int = 1, wall_s: float | None = None, kee
         slim = {k: ck[k] for k in ("format", "version", "model_name", "config", "settings", "epoch", "model")}
         slim["history"] = ck.get("history", [])
         if any(v.dtype == torch.float16 for v in ck["model"].values()):  # shipped before: keep its record
-            files[f.name] = before.get(f.name, {"precision": "float16", "metric_gap": None})
+            files[f.name] = {**before.get(f.name, {"precision": "float16", "metric_gap": None}),
+                             train.DIGEST_KEY: train.weights_sha256(ck["model"])}
             continue
         full = _val_metrics_of(slim, data)
         half = {**slim, "model": _half(slim["model"])}
@@ -189,7 +193,8 @@ def ship_run(run: Path, data, threads: int = 1, wall_s: float | None = None, kee
         snapshot = f.name != "checkpoint.pt"
         keep = half if (snapshot or gap <= HALF_TOLERANCE) else slim
         train.save_checkpoint(f, keep)
-        files[f.name] = {"precision": "float16" if keep is half else "float32", "metric_gap": gap}
+        files[f.name] = {"precision": "float16" if keep is half else "float32", "metric_gap": gap,
+                         train.DIGEST_KEY: train.weights_sha256(keep["model"])}
     try:
         cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
     except (OSError, StopIteration):
@@ -223,11 +228,17 @@ def git_commit() -> str:
 
 
 def dataset_settings(data_dir) -> dict:
-    """The generator settings stored in a dataset's `dataset.json` ({} if absent)."""
-    import json
+    """The generator settings stored in a dataset's `dataset.json` ({} if absent), less its file
+    manifest (`files`, sizes and hashes): what a run's settings record of its dataset.
 
-    f = Path(data_dir) / "dataset.json"
-    return json.loads(f.read_text()) if f.exists() else {}
+    ValueError naming the file when dataset.json is not a readable JSON object."""
+    from . import datasets
+
+    try:
+        meta = datasets.read_meta(data_dir)
+    except datasets.DatasetError as e:
+        raise ValueError(str(e)) from None
+    return {k: v for k, v in (meta or {}).items() if k != "files"}
 
 
 def provenance(command: str, profile: str, seeds, data_dir=None, started: float | None = None) -> dict:
@@ -318,7 +329,8 @@ def prepare_main(args) -> int:
     try:
         prepare(args.profile, jobs=args.jobs, train=args.train, only=args.only)
     except (ShippedCheckpointError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
+        from . import errors
+
+        return errors.fail("prepare", e)
     print(f"prepare ({args.profile}): all checkpoints ready in {time.time() - t:.0f} s")
     return 0

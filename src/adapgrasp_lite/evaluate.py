@@ -70,7 +70,28 @@ def predict_split(detector, data=None, split: str = "test", batch_size: int = 8,
             ids.extend(t.get("image_id", "") for t in targets)
     finally:
         detector.train(was)
+    for p, i in zip(preds, ids):
+        check_finite(p, f"image {i}")
     return preds, gts, ids
+
+
+class NonFiniteOutput(ValueError):
+    """The model produced NaN or infinite scores or grasps: its weights or input are broken."""
+
+
+def check_finite(pred: dict, where: str) -> dict:
+    """`pred` unchanged when its scores and grasps are finite; NonFiniteOutput otherwise (a
+    model that outputs NaN is an error, not "0 grasps")."""
+    for key in ("scores", "grasps"):
+        v = pred.get(key)
+        if v is None or not len(v):
+            continue
+        a = v.detach().cpu().numpy() if torch.is_tensor(v) else np.asarray(v, dtype=np.float64)
+        if key == "grasps":
+            a = a[..., :6]  # GAW is nan for ground truth without a level; predictions carry one
+        if not np.isfinite(a).all():
+            raise NonFiniteOutput(f"the model output non-finite {key} ({where}); its weights are broken: retrain it")
+    return pred
 
 
 def evaluate(detector, data=None, split: str = "test", threshold: float = 0.5, batch_size: int = 8,
@@ -117,29 +138,36 @@ def format_metrics(res: dict) -> str:
     return "\n".join(lines)
 
 
-def _fail(msg: str, rc: int = 1) -> int:
-    print(f"error: {msg}", file=sys.stderr)
-    return rc
-
-
 def evaluate_main(args) -> int:
-    """`adapgrasp evaluate CHECKPOINT --data DIR --split S [--out FILE]`."""
-    from . import artifacts
+    """`adapgrasp evaluate CHECKPOINT --data DIR --split S [--out FILE]`.
+
+    The checkpoint, the dataset folder (complete, the split present) and the output file are
+    checked before any inference; every failure is one line (`errors.fail`)."""
+    from . import artifacts, datasets, errors
 
     started = time.time()
+    cmd = "evaluate"
     try:
         det = load_detector(args.checkpoint)
-        if not Path(args.data).exists():
-            return _fail(f"dataset folder {args.data} does not exist")
-        res = evaluate(det, args.data, args.split)
+        data = Path(args.data)
+        if not data.is_dir():
+            return errors.fail(cmd, f"dataset folder does not exist ({data})" if not data.exists()
+                               else f"dataset folder is not a folder ({data})")
+        datasets.require_complete(data)
+        info = det.checkpoint_info
+        out = Path(args.out) if args.out else Path(info["path"]).parent / f"metrics_{args.split}.json"
+        fileio.check_output_file(out)
+        from .train import verify_splits
+
+        verify_splits(data, [args.split]) if args.split == "train" else \
+            datasets.AdapGraspDataset(data, args.split, input_size=(1, 1)).verify_images()
+        res = evaluate(det, data, args.split)
     except (FileNotFoundError, CheckpointError, ValueError) as e:
-        return _fail(str(e))
-    info = det.checkpoint_info
+        return errors.fail(cmd, e)
     res["checkpoint"] = {"path": str(args.checkpoint), "model": info["model_name"], "epoch": info["epoch"]}
     res["provenance"] = artifacts.provenance(
         f"adapgrasp evaluate {args.checkpoint} --data {args.data} --split {args.split}",
         info["settings"].get("profile", "?"), info["settings"].get("seed", 0), data_dir=args.data, started=started)
-    out = Path(args.out) if args.out else Path(info["path"]).parent / f"metrics_{args.split}.json"
     fileio.write_json(out, res)
     print(f"{info['model_name']} epoch {info['epoch']} on {args.split} ({res['images']} images, "
           f"threshold {res['threshold']})")
@@ -155,7 +183,10 @@ def read_image(path) -> np.ndarray:
     p = Path(path)
     if not p.exists():
         raise FileNotFoundError(f"image {p} does not exist")
-    img = cv2.imread(str(p), cv2.IMREAD_COLOR)
+    try:
+        img = fileio.imread(p, cv2.IMREAD_COLOR)
+    except OSError as e:
+        raise ValueError(f"cannot read image {p}: {e.strerror or e}") from None
     if img is None:
         raise ValueError(f"cannot read image {p}: not an image file OpenCV can decode")
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
@@ -173,9 +204,10 @@ def predict_image(detector, image: np.ndarray, threshold: float = 0.5, topk: int
     was = detector.training
     detector.eval()
     try:
-        return detector.predict(x.to(_device_of(detector)), [(h0, w0)], threshold=threshold, topk=topk)[0]
+        pred = detector.predict(x.to(_device_of(detector)), [(h0, w0)], threshold=threshold, topk=topk)[0]
     finally:
         detector.train(was)
+    return check_finite(pred, "the image")
 
 
 def prediction_json(pred: dict) -> dict:
@@ -198,14 +230,27 @@ def prediction_json(pred: dict) -> dict:
 
 def predict_main(args) -> int:
     """`adapgrasp predict CHECKPOINT IMAGE [--out grasps.json] [--draw out.png] [--threshold T]`."""
+    import math
+
     import cv2
 
+    from . import errors
+
+    cmd = "predict"
+    if not (isinstance(args.threshold, float) and math.isfinite(args.threshold) and 0.0 <= args.threshold <= 1.0):
+        return errors.fail(cmd, f"--threshold must be a number in [0, 1], got {args.threshold}", 2)
     try:
+        if args.draw and not fileio.image_writer_for(args.draw):
+            return errors.fail(cmd, f"cannot draw to a file with the extension {Path(args.draw).suffix!r}; "
+                                    f"use .png or .jpg (--draw {args.draw})", 2)
+        for o in (args.out, args.draw):
+            if o:
+                fileio.check_output_file(o)
         image = read_image(args.image)
         det = load_detector(args.checkpoint)
         pred = predict_image(det, image, threshold=args.threshold)
     except (FileNotFoundError, CheckpointError, ValueError) as e:
-        return _fail(str(e))
+        return errors.fail(cmd, e)
     doc = {"checkpoint": str(args.checkpoint), "image": str(args.image), "image_size": list(image.shape[:2]),
            "threshold": args.threshold, **prediction_json(pred)}
     if args.out:
@@ -214,9 +259,7 @@ def predict_main(args) -> int:
         print(json.dumps(doc, indent=1))
     if args.draw:
         drawn = grasp.draw_grasps(image, pred["grasps"]) if len(pred["grasps"]) else image.copy()
-        with fileio.atomic_path(args.draw) as tmp:
-            if not cv2.imwrite(str(tmp), cv2.cvtColor(drawn, cv2.COLOR_RGB2BGR)):
-                return _fail(f"cannot write {args.draw} (unsupported extension?)")
+        fileio.imwrite(args.draw, cv2.cvtColor(drawn, cv2.COLOR_RGB2BGR))
     print(f"{len(pred['grasps'])} grasps with score >= {args.threshold}"
           + (f"; wrote {args.out}" if args.out else "") + (f"; drew {args.draw}" if args.draw else ""),
           file=sys.stderr)

@@ -170,8 +170,10 @@ def resolve_config(model: str, config) -> tuple[str, dict]:
         if not p.exists():
             raise FileNotFoundError(f"config file {p} does not exist")
         try:
-            d = json.loads(p.read_text())
-        except json.JSONDecodeError as e:
+            d = json.loads(fileio.read_text(p))
+        except (OSError, UnicodeDecodeError) as e:
+            raise ValueError(f"config file {p} cannot be read ({e})") from None
+        except (json.JSONDecodeError, RecursionError) as e:
             raise ValueError(f"config file {p} is not valid JSON: {e}") from None
         if not isinstance(d, dict):
             raise ValueError(f"config file {p} must hold a JSON object")
@@ -184,7 +186,11 @@ def resolve_config(model: str, config) -> tuple[str, dict]:
         return config, _model.ModelConfig.preset(config).to_dict()
     if model in MODELS:
         from . import baselines
+        from . import model as _model
 
+        if config not in _model.PRESETS:  # a baseline has one size; a preset name other than these is a typo
+            raise ValueError(f"unknown preset {config!r} for {model} (field --config); choose one of "
+                             f"{', '.join(_model.PRESETS)} or a .json config file")
         return config, dict(baselines.default_config(model))
     # test detectors registered in DETECTORS carry their own default
     return config, {}
@@ -238,10 +244,47 @@ def _seed_epoch(seed: int, epoch: int, rank: int) -> None:
     random.seed(s)
 
 
+DIGEST_KEY = "weights_sha256"
+
+
+def weights_sha256(state: dict) -> str:
+    """Hex SHA-256 of a state dict: per key in sorted order its name, dtype, shape and the raw
+    bytes of the tensor. It depends on the weights only, not on how torch.save laid out the file,
+    so it identifies the numbers a checkpoint holds."""
+    import hashlib
+
+    h = hashlib.sha256()
+    for k in sorted(state):
+        t = state[k]
+        if not torch.is_tensor(t):
+            raise CheckpointError(f"weight {k!r} is not a tensor")
+        flat = t.detach().cpu().contiguous().reshape(-1)
+        data = flat.view(torch.uint8).numpy().tobytes()
+        h.update(f"{k}\0{t.dtype}\0{tuple(t.shape)}\0{len(data)}\0".encode())
+        h.update(data)
+    return h.hexdigest()
+
+
+def with_digest(obj: dict) -> dict:
+    """`obj` with DIGEST_KEY set to the SHA-256 of its "model" state dict (`weights_sha256`)."""
+    return {**obj, DIGEST_KEY: weights_sha256(obj["model"])}
+
+
 def save_checkpoint(path, obj: dict) -> None:
-    """Write a checkpoint dict atomically (a failure leaves the previous file intact)."""
-    with fileio.atomic_path(path) as tmp:
-        torch.save(obj, tmp)
+    """Write a checkpoint dict atomically (a failure leaves the previous file intact).
+
+    A dict with a "model" state dict is written with its DIGEST_KEY set to the SHA-256 of those
+    weights (`with_digest`), so the digest always describes the weights in the file and
+    `load_checkpoint` detects any later damage. A failure to write (a full disk makes torch report "basic_ios::clear: iostream error") is
+    an OSError naming the file."""
+    if isinstance(obj.get("model"), dict):
+        obj = with_digest(obj)
+    try:
+        with fileio.atomic_path(path) as tmp:
+            torch.save(obj, tmp)
+    except RuntimeError as e:
+        why = str(e).strip().splitlines()[-1] if str(e).strip() else type(e).__name__
+        raise OSError(0, f"cannot write the checkpoint ({why}; disk full?)", str(path)) from None
 
 
 def resolve_checkpoint(path) -> Path:
@@ -278,7 +321,36 @@ def load_checkpoint(path) -> dict:
     for key in ("model_name", "config", "model", "epoch", "settings"):
         if key not in ck:
             raise CheckpointError(f"{path} lacks the field {key!r}")
+    if not isinstance(ck["model"], dict) or not all(torch.is_tensor(v) for v in ck["model"].values()):
+        raise CheckpointError(f"{path}: the field 'model' is not a state dict of tensors")
+    _verify_digest(ck, path)
     return ck
+
+
+def recorded_digest(path):
+    """The weights' SHA-256 recorded for the checkpoint file `path`: its own DIGEST_KEY, else the
+    entry `files[<name>].weights_sha256` of the `run.json` beside it (how the shipped checkpoints
+    committed before checkpoints carried a digest are covered without rewriting them), else None.
+    An unreadable run.json records nothing."""
+    path = Path(path)
+    meta = path.parent / "run.json"
+    if not fileio.is_regular(meta):
+        return None
+    try:
+        rec = json.loads(fileio.read_text(meta)).get("files", {}).get(path.name, {})
+    except (OSError, ValueError, AttributeError, RecursionError):
+        return None
+    return rec.get(DIGEST_KEY) if isinstance(rec, dict) else None
+
+
+def _verify_digest(ck: dict, path) -> None:
+    """CheckpointError when the weights do not hash to their recorded SHA-256 (a damaged file)."""
+    want = ck.get(DIGEST_KEY) or recorded_digest(path)
+    if want is None:
+        return
+    if weights_sha256(ck["model"]) != want:
+        raise CheckpointError(f"{path}: the weights do not match their recorded SHA-256 (the file is damaged); "
+                              f"restore it or train it again")
 
 
 def detector_from_checkpoint(ck: dict, path="checkpoint"):
@@ -288,6 +360,9 @@ def detector_from_checkpoint(ck: dict, path="checkpoint"):
     except (TypeError, ValueError, KeyError) as e:
         raise CheckpointError(f"{path} was written for another model configuration: cannot build "
                               f"{ck['model_name']!r} from its config ({e})") from None
+    bad = next((k for k, v in ck["model"].items() if v.is_floating_point() and torch.isnan(v).any()), None)
+    if bad is not None:
+        raise CheckpointError(f"{path}: the weight {bad!r} holds NaN; the model cannot predict (retrain it)")
     missing, unexpected = _state_mismatch(det, ck["model"])
     if missing or unexpected:
         raise CheckpointError(f"{path} was written for another model configuration: "
@@ -459,52 +534,125 @@ def run_settings(model: str, data, config="cpu", profile: str = "book", epochs: 
     })
 
 
+# Files of a run folder that `--force` (and `replace_other`) remove before training anew.
+RUN_FILES = ("checkpoint.pt", "checkpoint_epoch*.pt", "log.jsonl", "run.json", "metrics_*.json",
+             ".checkpoint*.pt.*", ".log.jsonl.*")
+LOCK_NAME = ".train.lock"
+
+
+def clear_run(out) -> list[str]:
+    """Remove the files of a run (RUN_FILES) from the folder `out`; returns their names. Other
+    files are left alone."""
+    out, gone = Path(out), []
+    for pattern in RUN_FILES:
+        for f in sorted(out.glob(pattern)):
+            if f.is_file() or f.is_symlink():
+                f.unlink()
+                gone.append(f.name)
+    return gone
+
+
+def _other_run_error(out: Path, final: Path, what: str) -> CheckpointError:
+    return CheckpointError(f"{out} holds {what}; train with --force to clear the folder and train anew, "
+                           f"or choose another --out ({final})")
+
+
 def train(model: str = "adapgrasp", data=None, out=None, config="cpu", profile: str = "book",
           epochs: int | None = None, seed: int = 0, resume: bool = False, dn: bool = True,
-          fgw_gaw: bool = True, progress: bool = True, eval_every: int = 1, max_steps: int | None = None):
+          fgw_gaw: bool = True, progress: bool = True, eval_every: int = 1, max_steps: int | None = None,
+          force: bool = False, replace_other: bool = False):
     """Train `model` on the dataset folder `data` into the run folder `out`; return the final checkpoint.
 
     `config` is a preset name ("cpu" | "paper"), a config dict or a JSON file; `profile` sets the
     number of epochs (`profiles.get(profile).epochs`, overridden by `epochs`). If `out` holds a
-    finished run with the same settings it is returned at once; `resume=True` continues from
-    `out/checkpoint.pt`. Under torchrun every process calls this; only rank 0 writes.
+    finished run with the same settings it is returned at once, an unfinished one is continued
+    (`resume=True` insists on that). Under torchrun every process calls this; only rank 0 writes.
+
+    A folder holding a run of other settings (or an unreadable checkpoint.pt) is never
+    overwritten silently: CheckpointError names the differences, unless `force=True` (which
+    first clears the run's files, `clear_run`, whatever they hold) or `replace_other=True` (which
+    clears them only when they are another run's: the cache of `artifacts.ensure_checkpoint`).
+    Rank 0 holds `out/.train.lock` while it trains: a second writer of the same folder is refused.
+    Inputs (dataset folder, its completeness, the settings) and the output folder are checked
+    before any work.
 
     `max_steps=N` (the reproducibility check of shipped runs) trains only the first N optimiser
     steps of epoch 1 in memory, writes nothing, and returns that epoch's log row, whose
     "step_losses" are the losses of those steps.
     """
-    from tqdm import tqdm
+    from . import datasets
 
     if data is None or out is None:
         raise ValueError("train needs data= (dataset folder) and out= (run folder)")
     data, out = Path(data), Path(out)
-    if not data.exists():
-        raise FileNotFoundError(f"dataset folder {data} does not exist")
+    if not data.is_dir():
+        raise FileNotFoundError(f"dataset folder {data} does not exist" if not data.exists()
+                                else f"dataset folder {data} is not a folder")
+    if max_steps is not None and max_steps < 1:
+        raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+    datasets.require_complete(data)
+    if max_steps is None:
+        verify_splits(data, ("train", "val"))
     settings = run_settings(model, data, config=config, profile=profile, epochs=epochs, seed=seed, dn=dn,
                             fgw_gaw=fgw_gaw, world=int(os.environ.get("WORLD_SIZE", "1")))
+    kw = dict(resume=resume, progress=progress, eval_every=eval_every, max_steps=max_steps, force=force,
+              replace_other=replace_other)
+    if max_steps is not None or int(os.environ.get("RANK", "0")) != 0:
+        return _train(model, data, out, settings, **kw)
+    fileio.check_output_dir(out)
+    busy = (f"{out} is being written by another training (lock {out / LOCK_NAME} is held); "
+            f"wait for it to end or choose another --out")
+    with fileio.folder_lock(out / LOCK_NAME, wait=False, busy_message=busy):
+        return _train(model, data, out, settings, **kw)
+
+
+def verify_splits(data, splits) -> None:
+    """Check the labels and decode every image of each split present (train always) before any
+    work: DatasetError naming the first bad file."""
+    from . import datasets
+
+    for split in splits:
+        if split == "train" or ((Path(data) / f"{split}_img").is_dir() and (Path(data) / f"{split}_label").is_dir()):
+            datasets.AdapGraspDataset(data, split, input_size=(1, 1)).verify_images()
+
+
+def _train(model, data: Path, out: Path, settings: dict, resume, progress, eval_every, max_steps, force,
+           replace_other):
+    """The body of `train` once the inputs are checked and the folder is locked."""
+    from tqdm import tqdm
+
     epochs, preset, cfg = settings["epochs"], settings["preset"], settings["config"]
+    seed, fgw_gaw = settings["seed"], settings["fgw_gaw"]
     sched = Schedule(**settings["schedule"])
     rank, world, device = _dist_setup()
     final = out / "checkpoint.pt"
 
     # A run with the same settings is finished (return it) or continued: continuing ends
     # bit-identical to a fresh run, so "trains what is missing" and --resume share one path.
-    # `resume=True` insists on continuing; a run of other settings is then an error, while without
-    # it the folder is trained anew (the book's cache after a preset changed).
     start_epoch, history, ck = 0, [], None
+    if max_steps is None and force and rank == 0:
+        clear_run(out)
     if max_steps is not None:
-        if max_steps < 1:
-            raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+        pass
     elif final.exists():
-        ck = load_checkpoint(final)
-        diff = _settings_diff(ck["settings"], settings)
+        try:
+            ck = load_checkpoint(final)
+        except CheckpointError as e:
+            if not replace_other:
+                raise _other_run_error(out, final, f"a checkpoint that cannot be used ({e})") from None
+            ck = None
+        diff = _settings_diff(ck["settings"], settings) if ck is not None else ["unreadable checkpoint"]
         if diff and resume:
             raise CheckpointError(f"{final} is a run of another configuration; cannot resume it with these "
                                   f"settings ({'; '.join(diff[:4])})")
+        if diff and not replace_other:
+            state = "a finished run" if ck["epoch"] >= ck["settings"].get("epochs", 0) else "an unfinished run"
+            raise _other_run_error(out, final, f"{state} with other settings ({'; '.join(diff[:4])})")
         if diff:
             if rank == 0:
-                print(f"note: {out} held a run with other settings ({'; '.join(diff[:2])}); training anew",
+                print(f"note: {out} held another run ({'; '.join(diff[:2])}); cleared it to train anew",
                       file=sys.stderr)
+                clear_run(out)
             ck = None
         elif ck["epoch"] >= epochs:
             return final
@@ -537,9 +685,21 @@ def train(model: str = "adapgrasp", data=None, out=None, config="cpu", profile: 
     net = (torch.nn.parallel.DistributedDataParallel(_LossModule(detector), find_unused_parameters=True)
            if world > 1 else _LossModule(detector))
 
-    snaps = snapshot_epochs(epochs)
     bar = tqdm(total=(epochs - start_epoch) * len(loader), disable=not progress or rank != 0,
                desc=f"train {model}", unit="batch", file=sys.stderr, dynamic_ncols=True, mininterval=1.0)
+    try:
+        return _epochs(model, data, out, settings, detector, opt, sched, train_set, sampler, loader, net, bar,
+                       start_epoch, history, input_size, rank, world, device, eval_every, max_steps)
+    finally:
+        bar.close()   # before any error line, so that the line is not drawn over
+
+
+def _epochs(model, data, out, settings, detector, opt, sched, train_set, sampler, loader, net, bar, start_epoch,
+            history, input_size, rank, world, device, eval_every, max_steps):
+    """The epoch loop of `_train` (see `train`)."""
+    epochs, seed = settings["epochs"], settings["seed"]
+    final = out / "checkpoint.pt"
+    snaps = snapshot_epochs(epochs)
     for epoch in range(start_epoch, epochs):
         _seed_epoch(seed, epoch, rank)
         sampler.set_epoch(epoch)
@@ -583,7 +743,6 @@ def train(model: str = "adapgrasp", data=None, out=None, config="cpu", profile: 
         if step_losses is not None:
             row["step_losses"] = step_losses
         if max_steps is not None:
-            bar.close()
             return row
         if rank == 0:
             if eval_every and ((epoch + 1) % eval_every == 0 or epoch + 1 == epochs):
@@ -605,7 +764,6 @@ def train(model: str = "adapgrasp", data=None, out=None, config="cpu", profile: 
                 "rng": rng, "history": history})
             fileio.write_text(out / "log.jsonl", "".join(json.dumps(r, sort_keys=True) + "\n" for r in history))
         _barrier(world)
-    bar.close()
     return final
 
 
@@ -665,19 +823,22 @@ def read_log(run) -> list[dict]:
 # Command line
 # --------------------------------------------------------------------------------------------
 
-def _fail(msg: str, rc: int = 1) -> int:
-    print(f"error: {msg}", file=sys.stderr)
-    return rc
-
-
 def main(args) -> int:
-    """`adapgrasp train ...`: see `cli.py`."""
+    """`adapgrasp train ...`: see `cli.py`. Every failure is one line (`errors.fail`)."""
+    from . import errors
+
+    if args.epochs is not None and args.epochs < 1:
+        return errors.fail("train", f"--epochs must be >= 1, got {args.epochs}", 2)
+    if args.seed < 0:
+        return errors.fail("train", f"--seed must be >= 0, got {args.seed}", 2)
+    if args.resume and getattr(args, "force", False):
+        return errors.fail("train", "--resume and --force exclude each other (--force clears the run)", 2)
     try:
         path = train(model=args.model, data=args.data, out=args.out, config=args.config, profile=args.profile,
                      epochs=args.epochs, seed=args.seed, resume=args.resume, dn=not args.no_dn,
-                     fgw_gaw=not args.no_fgw_gaw, progress=True)
-    except (FileNotFoundError, CheckpointError, ValueError) as e:
-        return _fail(str(e))
+                     fgw_gaw=not args.no_fgw_gaw, progress=True, force=getattr(args, "force", False))
+    except (FileNotFoundError, CheckpointError, ValueError, fileio.LockedError) as e:
+        return errors.fail("train", e)
     if int(os.environ.get("RANK", "0")) == 0:
         print(path)
     if torch.distributed.is_available() and torch.distributed.is_initialized():
