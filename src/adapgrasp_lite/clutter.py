@@ -923,27 +923,29 @@ def _command(which: str, profile: str, detectors, trials, command):
 
 
 def run_table1(profile: str, checkpoints: dict | None = None, scenes: int | None = None, workers: int = 1,
-               progress: bool = True, command: str | None = None) -> dict:
-    """Table I with provenance, written to results/<profile>/safety_table1.json (+ .md).
-    checkpoints: {name: detector spec} (None: the profile's trained detectors and the reference)."""
+               progress: bool = True, command: str | None = None, suffix: str = "") -> dict:
+    """Table I with provenance, written to results/<profile>/safety_table1<suffix>.json (+ .md).
+    checkpoints: {name: detector spec} (None: the profile's trained detectors and the reference);
+    `suffix` names the model of a run with other detectors (`experiments.model_suffix`)."""
     started = time.time()
     cmd = _command("table1", profile, checkpoints, scenes, command)
     checkpoints = profile_detectors(profile) if checkpoints is None else checkpoints
     t = table1(checkpoints, profile, scenes, workers, progress)
-    _write("safety_table1", profile, t, table1_markdown(t), cmd, t["seeds"], started)
-    return json.loads(results_path("safety_table1", profile).read_text())
+    _write("safety_table1" + suffix, profile, t, table1_markdown(t), cmd, t["seeds"], started)
+    return json.loads(results_path("safety_table1" + suffix, profile).read_text())
 
 
 def run_table2(profile: str, checkpoints: dict | None = None, scenarios: int | None = None, workers: int = 1,
-               progress: bool = True, command: str | None = None) -> dict:
-    """Table II and the marker-robustness sweep with provenance: results/<profile>/safety_table2.json (+ .md)."""
+               progress: bool = True, command: str | None = None, suffix: str = "") -> dict:
+    """Table II and the marker-robustness sweep with provenance: results/<profile>/safety_table2<suffix>.json
+    (+ .md); `suffix` as in `run_table1`."""
     started = time.time()
     cmd = _command("table2", profile, checkpoints, scenarios, command)
     checkpoints = profile_detectors(profile) if checkpoints is None else checkpoints
     t = table2(checkpoints, profile, scenarios, workers, progress)
     t["robustness"] = marker_robustness(reps=SCALE[profile]["robust_reps"])
-    _write("safety_table2", profile, t, table2_markdown(t), cmd, t["seeds"], started)
-    return json.loads(results_path("safety_table2", profile).read_text())
+    _write("safety_table2" + suffix, profile, t, table2_markdown(t), cmd, t["seeds"], started)
+    return json.loads(results_path("safety_table2" + suffix, profile).read_text())
 
 
 def load_or_run(name: str, profile: str, **kw) -> dict:
@@ -963,31 +965,31 @@ def load_or_run(name: str, profile: str, **kw) -> dict:
 
 
 def _main(args, which: str) -> int:
-    import sys
+    from . import errors, experiments, profiles
 
-    from . import profiles
-
+    cmd = f"sim {which}"
     try:
         profiles.get(args.profile)
     except ValueError as e:
-        print(f"adapgrasp sim: {e}", file=sys.stderr)
-        return 2
+        return errors.fail(cmd, e, 2)
     checkpoints = None  # the profile's trained detectors (and, in Table I, the geometric reference)
+    if args.model == experiments.ORACLE:
+        return errors.fail(cmd, f"--model {experiments.ORACLE}: the annotation control exists for "
+                                f"table4, table5, fig5 and fig6 only (--model)", 2)
     if args.model:
         p = Path(args.model)
-        if not p.exists():
-            print(f"adapgrasp sim {which}: checkpoint {p} does not exist", file=sys.stderr)
-            return 2
+        if not p.is_file():
+            return errors.fail(cmd, f"checkpoint does not exist ({p})", 2)
         checkpoints = {p.parent.name or p.stem: p}
     run = run_table1 if which == "safety-table1" else run_table2
+    suffix = experiments.model_suffix(args.model)
     try:
         line = f"adapgrasp sim {which} --profile {args.profile}" + (f" --model {args.model}" if args.model else "") \
             + (f" --trials {args.trials}" if args.trials else "")
-        t = run(args.profile, checkpoints, args.trials, max(1, int(args.workers or 1)), command=line)
+        t = run(args.profile, checkpoints, args.trials, max(1, int(args.workers or 1)), command=line, suffix=suffix)
     except (ValueError, FileNotFoundError) as e:
-        print(f"adapgrasp sim {which}: {e}", file=sys.stderr)
-        return 1
-    name = "safety_table1" if which == "safety-table1" else "safety_table2"
+        return errors.fail(cmd, e)
+    name = ("safety_table1" if which == "safety-table1" else "safety_table2") + suffix
     print((table1_markdown if which == "safety-table1" else table2_markdown)(t))
     print(f"wrote {results_path(name, args.profile)}")
     return 0

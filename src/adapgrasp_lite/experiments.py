@@ -406,9 +406,28 @@ def markdown_table(header, rows) -> str:
 # --------------------------------------------------------------------------------------------
 # CLI
 # --------------------------------------------------------------------------------------------
-def _fail(msg: str, rc: int = 2) -> int:
-    print(f"adapgrasp sim: {msg}", file=sys.stderr)
-    return rc
+def _fail(msg, rc: int = 2) -> int:
+    from . import errors
+
+    return errors.fail("sim", msg, rc)
+
+
+def model_suffix(model) -> str:
+    """What a results file name adds for the detector that made it: "" for the profile's own
+    model (no --model), "-oracle" for the annotation control, else "-<run folder>-<checkpoint
+    stem>-<8 hex of the absolute path>", so that results of different models never overwrite
+    each other (or the profile's)."""
+    import hashlib
+    import re
+
+    if model is None:
+        return ""
+    if model == ORACLE:
+        return "-oracle"
+    p = Path(model)
+    slug = re.sub(r"[^A-Za-z0-9_.-]+", "_", f"{p.parent.name}-{p.stem}".strip("-"))[:60]
+    digest = hashlib.sha256(str(p.resolve()).encode("utf-8", "surrogateescape")).hexdigest()[:8]
+    return f"-{slug}-{digest}"
 
 
 def main(args) -> int:
@@ -675,7 +694,8 @@ def run_named(name: str, profile: str, model: str | None = None, trials: int | N
     return its payload; with `write`, also results/<profile>/<name>.json (provenance) and .md.
 
     `categories` restricts Table V to some category ids (the smoke profile's chapters use it; the
-    payload records it). With model=ORACLE the files are named <name>-oracle.
+    payload records it). The files are named <name><model_suffix(model)><tag>: <name>-oracle for
+    the control, a suffix naming the checkpoint for --model.
     `baseline` overrides the "without FGW & GAW" checkpoint of Table V and Fig. 6 (default: the
     profile's model trained without them); `tag` is appended to the results file name.
     """
@@ -716,7 +736,7 @@ def run_named(name: str, profile: str, model: str | None = None, trials: int | N
     payload.update(meta)
     if write:
         slim = {**payload, "trials": [_slim(r) for r in payload["trials"]]}
-        fname = name + ("-oracle" if model == ORACLE else "") + tag   # the control never overwrites the model's
+        fname = name + model_suffix(model) + tag   # a run of another model never overwrites the profile's
         payload["results_file"] = str(write_results(fname, profile, slim, md))
     payload["markdown"] = md
     return payload
