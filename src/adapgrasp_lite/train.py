@@ -283,8 +283,15 @@ def save_checkpoint(path, obj: dict) -> None:
         with fileio.atomic_path(path) as tmp:
             torch.save(obj, tmp)
     except RuntimeError as e:
+        import shutil
+
         why = str(e).strip().splitlines()[-1] if str(e).strip() else type(e).__name__
-        raise OSError(0, f"cannot write the checkpoint ({why}; disk full?)", str(path)) from None
+        try:
+            full = shutil.disk_usage(Path(path).parent).free < (1 << 20)
+        except OSError:
+            full = False
+        raise OSError(0, "cannot write the checkpoint: no space left on device" if full else
+                      f"cannot write the checkpoint ({why}; disk full?)", str(path)) from None
 
 
 def resolve_checkpoint(path) -> Path:
