@@ -20,6 +20,7 @@ from __future__ import annotations
 import json
 import math
 import re
+import sys
 from pathlib import Path
 
 import numpy as np
@@ -146,7 +147,9 @@ def _read_json(path):
     except RecursionError:
         raise DatasetError(path, message="not valid JSON here: nested too deeply") from None
     except ValueError as e:  # e.g. an integer with more digits than Python converts
-        raise DatasetError(path, message=f"not valid JSON here: {str(e).splitlines()[0]}") from None
+        why = (f"a number has more than {sys.get_int_max_str_digits()} digits" if "digits" in str(e)
+               else str(e).splitlines()[0])
+        raise DatasetError(path, message=f"not valid JSON here: {why}") from None
 
 
 def load_adapgrasp_label(path, return_instances: bool = False):
