@@ -14,7 +14,7 @@ import pytest
 import torch
 
 import tiny_detector
-from adapgrasp_lite import artifacts, reproduce, train
+from adapgrasp_lite import artifacts, reproduce, results, train
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -73,7 +73,10 @@ def test_all_tables_two_seeds_then_rerun_only_evaluates(home):
     assert set(res) == {"table1", "table2", "table3"}
     for t in res:
         on_disk = json.loads((home / "runs" / "smoke" / "results" / f"{t}.json").read_text())
-        assert on_disk == json.loads(json.dumps(res[t]))
+        # what was returned, as results.write stores it: paths relative to the project, checkpoint digests
+        written = results.portable(json.loads(json.dumps(res[t])))
+        written["provenance"]["checkpoints"] = results.checkpoint_digests(written)
+        assert on_disk == written and on_disk["provenance"]["checkpoints"]
         md = (home / "runs" / "smoke" / "results" / f"{t}.md").read_text()
         assert "profile `smoke`" in md and f"adapgrasp reproduce {t} --profile smoke --seeds 2" in md
         p = on_disk["provenance"]
