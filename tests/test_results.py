@@ -113,7 +113,8 @@ def test_results_name_no_folder_of_the_machine(rel):
         assert str(ROOT) not in md.read_text(), f"{md.name} names the clone's folder {ROOT}"
 
 
-@pytest.mark.parametrize("rel", _tracked_results() or ["results/book/table1.json"])
+@pytest.mark.parametrize("rel", [r for r in _tracked_results() if not r.endswith("/report.json")]
+                         or ["results/book/table1.json"])
 def test_results_cite_the_exact_checkpoints(rel):
     """provenance.checkpoints holds the SHA-256 of every checkpoint the file names, and it matches the file."""
     from adapgrasp_lite import fileio, results
@@ -123,8 +124,7 @@ def test_results_cite_the_exact_checkpoints(rel):
         skip_or_fail(f"{rel} is missing")
     data = json.loads(f.read_text())
     prov = data.get("provenance")
-    if not isinstance(prov, dict) or rel.endswith("report.json"):
-        pytest.skip(f"{rel} records no provenance of its own checkpoints")
+    assert isinstance(prov, dict), f"{rel}: no provenance block"
     named = set(results.checkpoint_files({k: v for k, v in data.items() if k != "provenance"}))
     assert set(prov.get("checkpoints", {})) == named, f"{rel}: digests for {sorted(prov.get('checkpoints', {}))}, " \
                                                       f"names {sorted(named)}"
