@@ -25,7 +25,7 @@ import time
 
 import torch
 
-from adapgrasp_lite import artifacts, datasets, fileio, reproduce, train
+from adapgrasp_lite import artifacts, datasets, fileio, registry, reproduce, train
 
 
 def batch_for(model_name: str, config: dict, data, n: int):
@@ -86,10 +86,10 @@ def main(argv=None) -> int:
     started = time.time()
     data = artifacts.ensure_dataset("smoke", progress=False)
     models = {}
-    for name in reproduce.MODELS:
-        _, cfg = train.resolve_config(name, "cpu")
+    for name in reproduce.TABLE_ORDER:
+        _, cfg = registry.resolve_config(name, "cpu")
         torch.manual_seed(0)
-        det = train.build_detector(name, cfg)
+        det = registry.build_detector(name, cfg)
         models[name] = (det, *batch_for(name, det.config, data, args.batch),
                         sum(p.numel() for p in det.parameters()))
     best = {m: [0.0, 0.0] for m in models}
@@ -105,7 +105,7 @@ def main(argv=None) -> int:
     rows = {}
     for m, (det, images, _, n) in models.items():
         tr, inf = best[m]
-        print(f"{reproduce.DISPLAY[m]:<14}{str(list(images.shape[-2:])):>12}{n:>11,}{tr:>13.1f}{tr / ref[0]:>10.2f}"
+        print(f"{registry.DISPLAY[m]:<14}{str(list(images.shape[-2:])):>12}{n:>11,}{tr:>13.1f}{tr / ref[0]:>10.2f}"
               f"{inf:>13.1f}{inf / ref[1]:>10.2f}")
         rows[m] = {"input_size": list(images.shape[-2:]), "weights": n, "train_images_per_s": round(tr, 2),
                    "infer_images_per_s": round(inf, 2), "train_ratio_to_ggcnn": round(tr / ref[0], 3),

@@ -23,7 +23,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from adapgrasp_lite import artifacts, fileio, train
+from adapgrasp_lite import artifacts, checkpoint, fileio, registry, train
 
 # name -> (model, preset, config overrides incl. schedule keys, what it tests)
 VARIANTS = {
@@ -45,7 +45,7 @@ VARIANTS = {
 def recipe(name: str) -> tuple[str, dict]:
     """(model, config dict) of a variant: the preset's config with the overrides applied."""
     model, preset, over, _ = VARIANTS[name]
-    _, cfg = train.resolve_config(model, preset)
+    _, cfg = registry.resolve_config(model, preset)
     return model, {**cfg, **over, "preset": preset}
 
 
@@ -104,7 +104,7 @@ def main(argv=None) -> int:
             print(f"{n:<16} {args.epochs} epochs {done[n]:7.0f} s  val GP {last['gp']}  recall {last['recall']}  "
                   f"FW-MAE {last['fw_mae']}  top-1 {last['top1']}")
     for r in runs:
-        result["runs"][str(r)] = {"settings": train.load_checkpoint(r / "checkpoint.pt")["settings"]["schedule"],
+        result["runs"][str(r)] = {"settings": checkpoint.load_checkpoint(r / "checkpoint.pt")["settings"]["schedule"],
                                   "curve": train.learning_curve(r)}
     cmd = "benchmarks/bench_convergence.py " + " ".join(sys.argv[1:] if argv is None else argv)
     result["provenance"] = artifacts.provenance(cmd, "book", [args.seed], data_dir=data, started=started)

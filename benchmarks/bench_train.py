@@ -18,7 +18,7 @@ import time
 
 import torch
 
-from adapgrasp_lite import artifacts, profiles, train
+from adapgrasp_lite import artifacts, profiles, registry, schedule, train
 
 
 def _batches(model_cfg, batch, steps, data):
@@ -66,13 +66,13 @@ def main():
     a = ap.parse_args()
     if a.threads:
         torch.set_num_threads(a.threads)
-    preset, cfg = train.resolve_config(a.model, a.config)
-    sched = train.schedule_for(a.model, preset, cfg)
+    preset, cfg = registry.resolve_config(a.model, a.config)
+    sched = schedule.schedule_for(a.model, preset, cfg)
     data = a.data
     if data is None and (artifacts.dataset_dir(a.profile) / "dataset.json").exists():
         data = artifacts.dataset_dir(a.profile)
     torch.manual_seed(0)
-    det = train.build_detector(a.model, cfg)
+    det = registry.build_detector(a.model, cfg)
     batches, n_train = _batches(det.config, sched.batch_size, a.steps, data)
     opt = torch.optim.AdamW(train._param_groups(det, sched), lr=sched.lr, weight_decay=sched.weight_decay)
     print(f"{a.model} preset {preset}: {sum(p.numel() for p in det.parameters()) / 1e6:.2f} M parameters, "

@@ -22,7 +22,7 @@ import torch
 
 import cli_runner
 import tiny_detector
-from adapgrasp_lite import cli, datasets, errors, experiments, fileio, train
+from adapgrasp_lite import checkpoint, cli, datasets, errors, experiments, fileio, train
 from adapgrasp_lite.synth import generator
 
 # GG-CNN-M at the tiny dataset's own size: a real `adapgrasp train` model that trains in a second
@@ -120,7 +120,7 @@ def test_train_into_a_run_of_other_settings_is_an_error_and_force_clears_it(tiny
     assert cli.main(_train(tiny, out, cfg, "--seed", "1", "--force")) == 0
     assert sorted(p.name for p in out.glob("checkpoint_epoch*.pt")) == ["checkpoint_epoch01.pt"]
     assert snaps == [f"checkpoint_epoch0{i}.pt" for i in range(1, 6)]
-    assert len(train.read_log(out)) == 1 and train.load_checkpoint(out / "checkpoint.pt")["settings"]["seed"] == 1
+    assert len(train.read_log(out)) == 1 and checkpoint.load_checkpoint(out / "checkpoint.pt")["settings"]["seed"] == 1
     assert cli.main(_train(tiny, out, cfg, "--resume", "--force")) == 2
 
 
@@ -261,10 +261,10 @@ def _flip_weight_byte(path: Path) -> None:
 def test_flipped_weight_bytes_are_a_named_error(run, tmp_path, capsys):
     ck = tmp_path / "ck.pt"
     shutil.copy(run / "checkpoint.pt", ck)
-    assert train.DIGEST_KEY in train.load_checkpoint(ck)
+    assert checkpoint.DIGEST_KEY in checkpoint.load_checkpoint(ck)
     _flip_weight_byte(ck)
-    with pytest.raises(train.CheckpointError, match="SHA-256"):
-        train.load_checkpoint(ck)
+    with pytest.raises(checkpoint.CheckpointError, match="SHA-256"):
+        checkpoint.load_checkpoint(ck)
     assert cli.main(["predict", str(ck), str(tmp_path / "data" / "test_img" / "0000.png")]) == 1
     assert "do not match their recorded SHA-256" in _last_err(capsys)
 
@@ -278,18 +278,18 @@ def test_shipped_checkpoints_are_covered_by_the_digest_in_run_json(tmp_path):
     for f in ("checkpoint.pt", "run.json"):
         shutil.copy(src / f, run / f)
     ck = torch.load(run / "checkpoint.pt", weights_only=True)
-    assert train.DIGEST_KEY not in ck                                # committed before checkpoints held one
-    assert train.recorded_digest(run / "checkpoint.pt") == train.weights_sha256(ck["model"])
-    train.load_checkpoint(run / "checkpoint.pt")
+    assert checkpoint.DIGEST_KEY not in ck                                # committed before checkpoints held one
+    assert checkpoint.recorded_digest(run / "checkpoint.pt") == checkpoint.weights_sha256(ck["model"])
+    checkpoint.load_checkpoint(run / "checkpoint.pt")
     _flip_weight_byte(run / "checkpoint.pt")
-    with pytest.raises(train.CheckpointError, match="SHA-256"):
-        train.load_checkpoint(run / "checkpoint.pt")
+    with pytest.raises(checkpoint.CheckpointError, match="SHA-256"):
+        checkpoint.load_checkpoint(run / "checkpoint.pt")
 
 
 def test_nan_weights_are_an_error_not_zero_grasps(run, tiny, tmp_path, capsys):
-    ck = train.load_checkpoint(run / "checkpoint.pt")
+    ck = checkpoint.load_checkpoint(run / "checkpoint.pt")
     ck["model"] = {k: (torch.full_like(v, float("nan")) if v.is_floating_point() else v) for k, v in ck["model"].items()}
-    train.save_checkpoint(tmp_path / "nan.pt", ck)
+    checkpoint.save_checkpoint(tmp_path / "nan.pt", ck)
     assert cli.main(["predict", str(tmp_path / "nan.pt"), str(tiny / "test_img" / "0000.png")]) == 1
     assert "holds NaN" in _last_err(capsys)
     from adapgrasp_lite import evaluate as ev

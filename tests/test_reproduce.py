@@ -14,7 +14,7 @@ import pytest
 import torch
 
 import tiny_detector
-from adapgrasp_lite import artifacts, reproduce, results, train
+from adapgrasp_lite import artifacts, checkpoint, registry, reproduce, results, train
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -31,7 +31,7 @@ def home(tmp_path, monkeypatch):
     monkeypatch.setenv("ADAPGRASP_HOME", str(tmp_path))
     data = tiny_detector.write_dataset(tmp_path / "tiny", counts={"train": 4, "val": 2, "test": 2})
     monkeypatch.setattr(artifacts, "ensure_dataset", lambda profile, workers=None, progress=True: data)
-    monkeypatch.setitem(train.DETECTORS, "adapgrasp", tiny_detector.build)
+    monkeypatch.setitem(registry.DETECTORS, "adapgrasp", tiny_detector.build)
     return tmp_path
 
 
@@ -39,7 +39,7 @@ def test_paper_numbers_are_the_papers_tables():
     # adapgrasp.txt, Tables I-III
     assert reproduce.PAPER["table1"]["grcnn"] == {"fw_mae": 11.02, "fw_mre": 25.36}
     assert reproduce.PAPER["table1"]["adapgrasp"] == {"fw_mae": 2.72, "fw_mre": 7.07}
-    assert [reproduce.PAPER["table2"][m]["gp"] for m in reproduce.MODELS] == [63.19, 87.29, 91.36, 98.04]
+    assert [reproduce.PAPER["table2"][m]["gp"] for m in reproduce.TABLE_ORDER] == [63.19, 87.29, 91.36, 98.04]
     assert reproduce.PAPER["table3"][10]["no_dn"] == {"fw_mre": 10.71, "gp": 89.47}
     assert reproduce.PAPER["table3"][50]["dn"]["gp"] == reproduce.PAPER["table2"]["adapgrasp"]["gp"]
 
@@ -83,7 +83,7 @@ def test_all_tables_two_seeds_then_rerun_only_evaluates(home):
         assert p["profile"] == "smoke" and p["seeds"] == [0, 1] and p["git_commit"] and p["wall_time_s"] >= 0
 
     t1 = res["table1"]
-    assert [r["model"] for r in t1["rows"]] == list(reproduce.MODELS)
+    assert [r["model"] for r in t1["rows"]] == list(reproduce.TABLE_ORDER)
     for r in t1["rows"]:
         assert [x["seed"] for x in r["runs"]] == [0, 1]
         for k, f in (("fw_mae", 1.0), ("fw_mre", 100.0)):
@@ -102,7 +102,7 @@ def test_all_tables_two_seeds_then_rerun_only_evaluates(home):
     # the last row is the final checkpoint itself
     assert t3["rows"][0]["no_dn"]["runs"][1]["checkpoint"].endswith("adapgrasp_nodn_seed1/checkpoint.pt")
     # the no-DN arm is a separate run trained with dn=False
-    ck = train.load_checkpoint(home / "runs" / "smoke" / "adapgrasp_nodn" / "checkpoint.pt")
+    ck = checkpoint.load_checkpoint(home / "runs" / "smoke" / "adapgrasp_nodn" / "checkpoint.pt")
     assert ck["settings"]["dn"] is False and ck["settings"]["config"]["use_dn"] is False
 
     # second run: the checkpoints exist, nothing is trained again, the figures are the same

@@ -13,14 +13,14 @@ import pytest
 import torch
 
 import tiny_detector
-from adapgrasp_lite import artifacts, profiles, train
+from adapgrasp_lite import artifacts, checkpoint, profiles, registry, train
 
 from conftest import ROOT
 
 
 @pytest.fixture
 def tiny(monkeypatch, tmp_path):
-    monkeypatch.setitem(train.DETECTORS, "tiny", tiny_detector.build)
+    monkeypatch.setitem(registry.DETECTORS, "tiny", tiny_detector.build)
     return tiny_detector.write_dataset(tmp_path / "data")
 
 
@@ -41,7 +41,7 @@ def test_first_step_losses_are_logged_and_retrain_exactly(tiny, tmp_path):
 
 def test_run_settings_are_what_train_records(tiny, tmp_path):
     ck = train.train("tiny", tiny, tmp_path / "run", epochs=1, seed=2, progress=False)
-    assert train.load_checkpoint(ck)["settings"] == train.run_settings("tiny", tiny, epochs=1, seed=2)
+    assert checkpoint.load_checkpoint(ck)["settings"] == train.run_settings("tiny", tiny, epochs=1, seed=2)
     assert train.run_settings("tiny", tiny, epochs=1, seed=2) != train.run_settings("tiny", tiny, epochs=1, seed=1)
 
 
@@ -49,26 +49,26 @@ def test_run_settings_are_what_train_records(tiny, tmp_path):
 
 def test_ship_run_slims_to_model_only_half_precision_within_tolerance(tiny, tmp_path):
     ck_path = train.train("tiny", tiny, tmp_path / "run", epochs=2, seed=0, progress=False)
-    full = train.load_checkpoint(ck_path)
+    full = checkpoint.load_checkpoint(ck_path)
     assert "optimizer" in full
     record = artifacts.ship_run(tmp_path / "run", tiny, threads=1, wall_s=1.0, keep_snapshots=True)
     # the last snapshot is the final weights again: dropped
     assert set(record["files"]) == {"checkpoint.pt", "checkpoint_epoch01.pt"}
     assert not (tmp_path / "run" / "checkpoint_epoch02.pt").exists()
-    slim = train.load_checkpoint(ck_path)
+    slim = checkpoint.load_checkpoint(ck_path)
     assert "optimizer" not in slim and "rng" not in slim
     assert slim["settings"] == full["settings"] and slim["history"] == full["history"]
     final = record["files"]["checkpoint.pt"]
     assert (final["precision"] == "float16") == (final["metric_gap"] <= artifacts.HALF_TOLERANCE)
     snap = record["files"]["checkpoint_epoch01.pt"]
     assert snap["precision"] == "float16" and snap["metric_gap"] >= 0.0
-    assert {v.dtype for v in train.load_checkpoint(tmp_path / "run" / "checkpoint_epoch01.pt")["model"].values()
+    assert {v.dtype for v in checkpoint.load_checkpoint(tmp_path / "run" / "checkpoint_epoch01.pt")["model"].values()
             if v.is_floating_point()} == {torch.float16}
     dtypes = {v.dtype for v in slim["model"].values()}
     want = torch.float16 if record["files"]["checkpoint.pt"]["precision"] == "float16" else torch.float32
     assert want in dtypes and (want == torch.float32 or torch.float32 not in dtypes)
     # the weights are the run's, rounded: loading casts them back to the model's float32
-    det = train.detector_from_checkpoint(slim)
+    det = checkpoint.detector_from_checkpoint(slim)
     for k, v in det.state_dict().items():
         assert torch.allclose(v.float(), full["model"][k].float(), rtol=1e-3, atol=1e-3), k
     assert json.loads((tmp_path / "run" / "run.json").read_text()) == record
@@ -87,9 +87,9 @@ def test_ship_run_drops_the_snapshots_of_runs_no_chapter_reads(tiny, tmp_path):
 
 def test_ship_run_refuses_an_unfinished_run(tiny, tmp_path):
     train.train("tiny", tiny, tmp_path / "run", epochs=1, seed=0, progress=False)
-    ck = train.load_checkpoint(tmp_path / "run" / "checkpoint.pt")
+    ck = checkpoint.load_checkpoint(tmp_path / "run" / "checkpoint.pt")
     ck["settings"] = {**ck["settings"], "epochs": 5}
-    train.save_checkpoint(tmp_path / "run" / "checkpoint.pt", ck)
+    checkpoint.save_checkpoint(tmp_path / "run" / "checkpoint.pt", ck)
     with pytest.raises(artifacts.ShippedCheckpointError, match="epoch 1 of 5"):
         artifacts.ship_run(tmp_path / "run", tiny)
 
@@ -116,16 +116,16 @@ def test_missing_shipped_checkpoint_names_file_and_retrain_command(shipped_home)
     assert not (shipped_home / "runs").exists()     # nothing was trained
     # a run that is not one of the shipped ones (an extra seed) trains as in any profile
     path = artifacts.ensure_checkpoint("tiny", "smoke", tag="_seed1", seed=1, progress=False)
-    assert train.load_checkpoint(path)["settings"]["seed"] == 1
+    assert checkpoint.load_checkpoint(path)["settings"]["seed"] == 1
 
 
 def test_shipped_checkpoint_of_other_settings_is_refused_with_the_retrain_command(shipped_home, capsys):
     run = artifacts.run_dir("tiny", "smoke")
     train.train("tiny", artifacts.dataset_dir("smoke"), run, profile="smoke", progress=False)
     assert artifacts.ensure_checkpoint("tiny", "smoke") == run / "checkpoint.pt"
-    ck = train.load_checkpoint(run / "checkpoint.pt")
+    ck = checkpoint.load_checkpoint(run / "checkpoint.pt")
     ck["settings"] = {**ck["settings"], "seed": 7}
-    train.save_checkpoint(run / "checkpoint.pt", ck)
+    checkpoint.save_checkpoint(run / "checkpoint.pt", ck)
     with pytest.raises(artifacts.ShippedCheckpointError, match=r"other settings.*seed: 7 != 0.*--train"):
         artifacts.ensure_checkpoint("tiny", "smoke")
     class Args:
@@ -138,7 +138,7 @@ def test_shipped_checkpoint_of_other_settings_is_refused_with_the_retrain_comman
 def test_prepare_train_trains_and_ships_then_verifies(shipped_home, capsys):
     artifacts.prepare("smoke", jobs=1, train=True)
     run = artifacts.run_dir("tiny", "smoke")
-    assert (run / "run.json").exists() and "optimizer" not in train.load_checkpoint(run / "checkpoint.pt")
+    assert (run / "run.json").exists() and "optimizer" not in checkpoint.load_checkpoint(run / "checkpoint.pt")
     artifacts.prepare("smoke", jobs=1)
     assert "matches the code" in capsys.readouterr().out
     with pytest.raises(ValueError, match="unknown run name"):
@@ -158,7 +158,7 @@ def book_data():
 @pytest.mark.parametrize("model,tag,opts", BOOK_RUNS, ids=[m + t for m, t, _ in BOOK_RUNS])
 def test_book_run_matches_the_code(model, tag, opts, book_data):
     path = artifacts.verify_shipped(model, "book", tag, **opts)
-    ck = train.load_checkpoint(path)
+    ck = checkpoint.load_checkpoint(path)
     assert ck["epoch"] == profiles.get("book").epochs
     assert "optimizer" not in ck
     record = json.loads((path.parent / "run.json").read_text())
@@ -172,7 +172,7 @@ def test_book_run_matches_the_code(model, tag, opts, book_data):
 
 @pytest.mark.parametrize("model,tag,opts", BOOK_RUNS, ids=[m + t for m, t, _ in BOOK_RUNS])
 def test_book_run_first_steps_retrain_to_the_recorded_losses(model, tag, opts, book_data, tmp_path):
-    ck = train.load_checkpoint(artifacts.run_dir(model, "book", tag) / "checkpoint.pt")
+    ck = checkpoint.load_checkpoint(artifacts.run_dir(model, "book", tag) / "checkpoint.pt")
     recorded = ck["history"][0]["step_losses"]
     assert len(recorded) == train.STEP_LOSSES
     threads = torch.get_num_threads()

@@ -18,18 +18,18 @@ import pytest
 import torch
 
 import tiny_detector
-from adapgrasp_lite import cli, evaluate, train
+from adapgrasp_lite import checkpoint, cli, evaluate, registry, schedule, train
 
 
 @pytest.fixture
 def tiny(monkeypatch, tmp_path):
     """Registers the tiny detector as model "tiny" and returns a tiny dataset folder."""
-    monkeypatch.setitem(train.DETECTORS, "tiny", tiny_detector.build)
+    monkeypatch.setitem(registry.DETECTORS, "tiny", tiny_detector.build)
     return tiny_detector.write_dataset(tmp_path / "data")
 
 
 def _weights(path):
-    return train.load_checkpoint(path)["model"]
+    return checkpoint.load_checkpoint(path)["model"]
 
 
 def _assert_same_state(a: dict, b: dict):
@@ -41,13 +41,13 @@ def _assert_same_state(a: dict, b: dict):
 # --- schedule ---------------------------------------------------------------------------------
 
 def test_schedule_drops_lr_after_forty_percent():
-    s = train.Schedule()
+    s = schedule.Schedule()
     # the paper: 1e-4 before epoch 20 of 50, 1e-5 after (epochs here 0-based)
     assert s.drop_epoch(50) == 20
     assert s.lr_factor(19, 50) == 1.0 and s.lr_factor(20, 50) == pytest.approx(0.1)
     assert s.drop_epoch(12) == 5 and s.drop_epoch(1) == 1
-    assert train.SCHEDULES["paper"].lr == 1e-4 and train.SCHEDULES["paper"].lr_backbone == 1e-5
-    assert train.SCHEDULES["paper"].batch_size == 16 and train.SCHEDULES["paper"].clip == 0.1
+    assert schedule.SCHEDULES["paper"].lr == 1e-4 and schedule.SCHEDULES["paper"].lr_backbone == 1e-5
+    assert schedule.SCHEDULES["paper"].batch_size == 16 and schedule.SCHEDULES["paper"].clip == 0.1
 
 
 def test_snapshot_epochs_are_the_table3_fractions():
@@ -57,7 +57,7 @@ def test_snapshot_epochs_are_the_table3_fractions():
 
 
 def test_baseline_schedule_reads_its_config():
-    s = train.schedule_for("ggcnn", "cpu", {"lr": 3e-3, "batch_size": 4, "input_size": [8, 8]})
+    s = schedule.schedule_for("ggcnn", "cpu", {"lr": 3e-3, "batch_size": 4, "input_size": [8, 8]})
     assert (s.lr, s.lr_backbone, s.batch_size) == (3e-3, 3e-3, 4)
 
 
@@ -107,10 +107,10 @@ def test_resume_after_kill_equals_uninterrupted_run(tiny, tmp_path, monkeypatch)
     with pytest.raises(KeyboardInterrupt):
         train.train("tiny", tiny, tmp_path / "b", epochs=2, seed=0, progress=False)
     monkeypatch.setattr(train.fileio, "write_text", real_write)
-    assert train.load_checkpoint(tmp_path / "b" / "checkpoint.pt")["epoch"] == 1
+    assert checkpoint.load_checkpoint(tmp_path / "b" / "checkpoint.pt")["epoch"] == 1
 
     resumed = train.train("tiny", tiny, tmp_path / "b", epochs=2, seed=0, resume=True, progress=False)
-    a, b = train.load_checkpoint(straight), train.load_checkpoint(resumed)
+    a, b = checkpoint.load_checkpoint(straight), checkpoint.load_checkpoint(resumed)
     assert a["epoch"] == b["epoch"] == 2
     _assert_same_state(a["model"], b["model"])
     sa, sb = a["optimizer"]["state"], b["optimizer"]["state"]
@@ -143,15 +143,15 @@ def test_log_and_checkpoint_contents(tiny, tmp_path):
         assert set(evaluate.METRIC_KEYS) <= set(r["val"])
     # lr x0.1 after round(0.4 * 3) = 1 epoch
     assert rows[0]["lr"] == pytest.approx(1e-3) and rows[1]["lr"] == pytest.approx(1e-4)
-    ck = train.load_checkpoint(ck_path)
+    ck = checkpoint.load_checkpoint(ck_path)
     assert ck["model_name"] == "tiny" and ck["epoch"] == 3 and ck["settings"]["seed"] == 0
     assert ck["config"]["input_size"] == [32, 48]
     # snapshots at 20/40/60/80/100% of 3 epochs -> 1, 2, 3; model weights only
     snaps = sorted(p.name for p in (tmp_path / "run").glob("checkpoint_epoch*.pt"))
     assert snaps == ["checkpoint_epoch01.pt", "checkpoint_epoch02.pt", "checkpoint_epoch03.pt"]
-    s1 = train.load_checkpoint(tmp_path / "run" / "checkpoint_epoch01.pt")
+    s1 = checkpoint.load_checkpoint(tmp_path / "run" / "checkpoint_epoch01.pt")
     assert s1["epoch"] == 1 and "optimizer" not in s1
-    _assert_same_state(train.load_checkpoint(tmp_path / "run" / "checkpoint_epoch03.pt")["model"], ck["model"])
+    _assert_same_state(checkpoint.load_checkpoint(tmp_path / "run" / "checkpoint_epoch03.pt")["model"], ck["model"])
 
 
 def test_finished_run_is_reused_and_other_settings_refuse_resume(tiny, tmp_path):
@@ -159,7 +159,7 @@ def test_finished_run_is_reused_and_other_settings_refuse_resume(tiny, tmp_path)
     stamp = ck.stat().st_mtime_ns
     assert train.train("tiny", tiny, tmp_path / "run", epochs=1, seed=0, progress=False) == ck
     assert ck.stat().st_mtime_ns == stamp     # nothing retrained
-    with pytest.raises(train.CheckpointError, match="another configuration.*seed"):
+    with pytest.raises(checkpoint.CheckpointError, match="another configuration.*seed"):
         train.train("tiny", tiny, tmp_path / "run", epochs=1, seed=1, resume=True, progress=False)
     with pytest.raises(FileNotFoundError, match="does not exist"):
         train.train("tiny", tiny, tmp_path / "nothing", epochs=1, resume=True, progress=False)
@@ -180,31 +180,31 @@ class _Payload:
 def test_checkpoint_with_python_object_is_refused(tmp_path):
     marker = tmp_path / "executed"
     bad = tmp_path / "bad.pt"
-    torch.save({"format": train.CHECKPOINT_FORMAT, "version": train.CHECKPOINT_VERSION,
+    torch.save({"format": checkpoint.CHECKPOINT_FORMAT, "version": checkpoint.CHECKPOINT_VERSION,
                 "model": {"w": torch.zeros(2)}, "extra": _Payload(marker)}, bad)
-    with pytest.raises(train.CheckpointError, match="Python objects"):
-        train.load_checkpoint(bad)
+    with pytest.raises(checkpoint.CheckpointError, match="Python objects"):
+        checkpoint.load_checkpoint(bad)
     assert not marker.exists()
 
 
 def test_foreign_and_broken_files_are_refused(tmp_path):
     foreign = tmp_path / "foreign.pt"
     torch.save({"state_dict": {"w": torch.zeros(2)}}, foreign)
-    with pytest.raises(train.CheckpointError, match="not an adapgrasp-lite checkpoint"):
-        train.load_checkpoint(foreign)
+    with pytest.raises(checkpoint.CheckpointError, match="not an adapgrasp-lite checkpoint"):
+        checkpoint.load_checkpoint(foreign)
     junk = tmp_path / "junk.pt"
     junk.write_bytes(b"not a checkpoint at all")
-    with pytest.raises(train.CheckpointError, match="not a readable torch checkpoint"):
-        train.load_checkpoint(junk)
+    with pytest.raises(checkpoint.CheckpointError, match="not a readable torch checkpoint"):
+        checkpoint.load_checkpoint(junk)
     with pytest.raises(FileNotFoundError):
-        train.load_checkpoint(tmp_path / "missing.pt")
+        checkpoint.load_checkpoint(tmp_path / "missing.pt")
 
 
 def test_failed_save_leaves_old_checkpoint_intact(tmp_path, monkeypatch):
     p = tmp_path / "checkpoint.pt"
-    old = {"format": train.CHECKPOINT_FORMAT, "version": 1, "model_name": "tiny", "config": {},
+    old = {"format": checkpoint.CHECKPOINT_FORMAT, "version": 1, "model_name": "tiny", "config": {},
            "model": {"w": torch.ones(3)}, "epoch": 1, "settings": {}}
-    train.save_checkpoint(p, old)
+    checkpoint.save_checkpoint(p, old)
     real_save = torch.save
 
     def crash(obj, f, *a, **k):
@@ -213,9 +213,9 @@ def test_failed_save_leaves_old_checkpoint_intact(tmp_path, monkeypatch):
 
     monkeypatch.setattr(torch, "save", crash)
     with pytest.raises(OSError, match="disk full"):
-        train.save_checkpoint(p, {**old, "epoch": 2, "model": {"w": torch.zeros(3)}})
+        checkpoint.save_checkpoint(p, {**old, "epoch": 2, "model": {"w": torch.zeros(3)}})
     monkeypatch.setattr(torch, "save", real_save)
-    ck = train.load_checkpoint(p)
+    ck = checkpoint.load_checkpoint(p)
     assert ck["epoch"] == 1 and torch.equal(ck["model"]["w"], torch.ones(3))
     assert sorted(x.name for x in tmp_path.iterdir()) == ["checkpoint.pt"]   # no temp file left
 
@@ -275,9 +275,9 @@ def test_command_errors_are_one_clear_line(tiny, tmp_path, capsys):
     _one_line_error(capsys, "missing.png", "does not exist")
 
     # a checkpoint whose weights belong to another configuration (5 queries, config says 4)
-    other = train.load_checkpoint(ck)
+    other = checkpoint.load_checkpoint(ck)
     other["model"] = tiny_detector.TinyDetector({"queries": 5}).state_dict()
-    train.save_checkpoint(tmp_path / "other.pt", other)
+    checkpoint.save_checkpoint(tmp_path / "other.pt", other)
     assert cli.main(["predict", str(tmp_path / "other.pt"), str(img)]) == 1
     _one_line_error(capsys, "other.pt", "another model configuration")
 
@@ -315,7 +315,7 @@ def test_ddp_two_gloo_processes(tiny, tmp_path):
            "--master_port", str(_free_port()), str(script)]
     r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=240)
     assert r.returncode == 0, r.stderr[-3000:]
-    ck = train.load_checkpoint(tmp_path / "run" / "checkpoint.pt")
+    ck = checkpoint.load_checkpoint(tmp_path / "run" / "checkpoint.pt")
     assert ck["epoch"] == 2 and ck["settings"]["world_size"] == 2
     w0 = torch.load(tmp_path / "rank0.pt", weights_only=True)
     w1 = torch.load(tmp_path / "rank1.pt", weights_only=True)
@@ -336,9 +336,9 @@ def _ddp_script(data, out, weights_dir) -> str:
         "import sys, torch",
         f"sys.path.insert(0, {tests!r})",
         "import tiny_detector",
-        "from adapgrasp_lite import train",
+        "from adapgrasp_lite import registry, train",
         "built = []",
-        "train.DETECTORS['tiny'] = lambda cfg: built.append(tiny_detector.build(cfg)) or built[-1]",
+        "registry.DETECTORS['tiny'] = lambda cfg: built.append(tiny_detector.build(cfg)) or built[-1]",
         f"train.train('tiny', {str(data)!r}, {str(out)!r}, epochs=2, seed=0, progress=False)",
         "rank = torch.distributed.get_rank()",
         "params = {n: p.detach().clone() for n, p in built[-1].named_parameters()}",
@@ -367,14 +367,14 @@ def test_adapgrasp_smoke_train_evaluate_and_no_dn(tiny, tmp_path):
     rows = train.read_log(tmp_path / "run")
     assert [r["epoch"] for r in rows] == [1, 2]
     assert all(np.isfinite(r["loss"]) for r in rows) and "loss_dn" in rows[0]
-    det = train.load_detector(ck)
+    det = evaluate.load_detector(ck)
     assert not det.training and det.config["use_dn"] is True
-    res = train.evaluate(det, tiny, "test")
+    res = evaluate.evaluate(det, tiny, "test")
     assert res["images"] == 2 and set(evaluate.METRIC_KEYS) <= set(res)
     assert len(det.predict(torch.rand(1, 3, 32, 48), [(48, 64)], topk=3)[0]["scores"]) == 3
 
     ck2 = train.train("adapgrasp", tiny, tmp_path / "nodn", config=str(cfg), epochs=1, dn=False, progress=False)
-    assert train.load_checkpoint(ck2)["config"]["use_dn"] is False
+    assert checkpoint.load_checkpoint(ck2)["config"]["use_dn"] is False
     assert "loss_dn" not in train.read_log(tmp_path / "nodn")[0] or train.read_log(tmp_path / "nodn")[0]["loss_dn"] == 0
 
 
@@ -387,7 +387,7 @@ def test_torchrun_cli_trains_adapgrasp_with_two_processes(tiny, tmp_path):
            "--epochs", "1"]
     r = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=240)
     assert r.returncode == 0, r.stderr[-3000:]
-    ck = train.load_checkpoint(tmp_path / "run" / "checkpoint.pt")
+    ck = checkpoint.load_checkpoint(tmp_path / "run" / "checkpoint.pt")
     assert ck["epoch"] == 1 and ck["settings"]["world_size"] == 2 and ck["model_name"] == "adapgrasp"
     assert r.stdout.count("checkpoint.pt") == 1          # only rank 0 reports (and writes)
 
@@ -409,7 +409,7 @@ def test_learning_curve_counts_images_steps_and_cpu_time(tiny, tmp_path):
     rows = train.read_log(tmp_path / "run")
     pts = train.learning_curve(tmp_path / "run", threads=2)
     n = len(train._dataset(tiny, "train", (32, 48)))
-    batch = train.load_checkpoint(tmp_path / "run" / "checkpoint.pt")["settings"]["schedule"]["batch_size"]
+    batch = checkpoint.load_checkpoint(tmp_path / "run" / "checkpoint.pt")["settings"]["schedule"]["batch_size"]
     assert [p["epoch"] for p in pts] == [1, 2, 3]
     assert [p["images_seen"] for p in pts] == [n, 2 * n, 3 * n]
     assert pts[-1]["steps"] == 3 * -(-pts[0]["images_seen"] // batch)

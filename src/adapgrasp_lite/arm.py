@@ -30,7 +30,7 @@ DT = 1.0 / 240.0
 
 
 @dataclass
-class Frame:
+class DemoFrame:
     """One saved frame of the demo: an RGB image (H, W, 3) uint8 and what was happening."""
 
     image: np.ndarray
@@ -290,7 +290,7 @@ def run_demo(model: str, seed: int = 0, objects: int = 4, max_grasps: int | None
         def snap(caption):
             if frames:
                 rgb, _, _ = sim.render(world, side_K, side_T, *SIDE_VIEW["size"])
-                out.frames.append(Frame(rgb, caption))
+                out.frames.append(DemoFrame(rgb, caption))
 
         park = np.array([ARM_BASE[0] + 0.05, ARM_BASE[1] + 0.25, 0.45])
         arm.move_to(park, 0.0, steps=480)

@@ -6,28 +6,14 @@ the first caller builds, later callers reuse. Everything lives under the reposit
 """
 from __future__ import annotations
 
-import datetime as _dt
 import os
-import subprocess
 import time
 from pathlib import Path
 
 from . import profiles
-
-
-def home() -> Path:
-    """The project root: $ADAPGRASP_HOME, else the nearest parent holding pyproject.toml, else the cwd."""
-    env = os.environ.get("ADAPGRASP_HOME")
-    if env:
-        return Path(env).resolve()
-    for p in [Path.cwd(), *Path.cwd().parents]:
-        if (p / "pyproject.toml").exists() and (p / "src" / "adapgrasp_lite").exists():
-            return p
-    here = Path(__file__).resolve()
-    for p in here.parents:
-        if (p / "pyproject.toml").exists():
-            return p
-    return Path.cwd()
+# The project root and the code's commit live in `project` (the lowest layer); chapters and
+# commands reach them as `artifacts.home()` etc., as they reach every other shared artifact.
+from .project import BUILD_OUTPUTS, git_commit, home, project_relative  # noqa: F401
 
 
 def dataset_dir(profile: str) -> Path:
@@ -72,14 +58,14 @@ def verify_shipped(model: str, profile: str, tag: str = "", **train_options) -> 
     that retrains it, before any expensive work. Needs the profile's dataset (its settings are
     part of a run's settings).
     """
-    from . import train
+    from . import checkpoint, train
 
     path = run_dir(model, profile, tag) / "checkpoint.pt"
     if not path.exists():
         raise ShippedCheckpointError(f"{path} is missing: the {profile!r} profile's checkpoints are shipped with "
                                      f"the repository; restore runs/{profile}/ from git or retrain with "
                                      f"`{retrain_command(profile)}`")
-    ck = train.load_checkpoint(path)
+    ck = checkpoint.load_checkpoint(path)
     want = train.run_settings(model, dataset_dir(profile), profile=profile, **train_options)
     diff = train._settings_diff(ck["settings"], want)
     if diff:
@@ -122,9 +108,9 @@ def _half(state: dict) -> dict:
 
 
 def _val_metrics_of(ck: dict, data) -> dict:
-    from . import evaluate, train
+    from . import checkpoint, evaluate
 
-    det = train.detector_from_checkpoint(ck).eval()
+    det = checkpoint.detector_from_checkpoint(ck).eval()
     res = evaluate.evaluate(det, data, "val", pr_curve=False)
     from .evaluate import METRIC_KEYS
 
@@ -149,7 +135,7 @@ def ship_run(run: Path, data, threads: int = 1, wall_s: float | None = None, kee
     (default: the run folder's name is one of SNAPSHOT_RUNS), and never the last one, which holds
     the final weights again. `run.json` records the machine, threads, training time,
     the commit and, per file, the precision, the measured metric gap and the weights' SHA-256
-    (`train.weights_sha256`; `train.load_checkpoint` checks it, which covers the checkpoints
+    (`checkpoint.weights_sha256`; `checkpoint.load_checkpoint` checks it, which covers the checkpoints
     shipped before checkpoints carried their own digest).
     """
     import json
@@ -157,10 +143,10 @@ def ship_run(run: Path, data, threads: int = 1, wall_s: float | None = None, kee
 
     import torch
 
-    from . import train
+    from . import checkpoint
 
     run = Path(run)
-    final = train.load_checkpoint(run / "checkpoint.pt")
+    final = checkpoint.load_checkpoint(run / "checkpoint.pt")
     history = final.get("history", [])
     files = {}
     before = {}
@@ -174,7 +160,7 @@ def ship_run(run: Path, data, threads: int = 1, wall_s: float | None = None, kee
         if not keep_snapshots or f == last:
             f.unlink()
     for f in sorted(run.glob("checkpoint*.pt")):
-        ck = train.load_checkpoint(f)
+        ck = checkpoint.load_checkpoint(f)
         if ck["epoch"] < final["settings"]["epochs"] and f.name == "checkpoint.pt":
             raise ShippedCheckpointError(f"{f}: epoch {ck['epoch']} of {final['settings']['epochs']}; "
                                          f"only finished runs are shipped")
@@ -182,7 +168,7 @@ def ship_run(run: Path, data, threads: int = 1, wall_s: float | None = None, kee
         slim["history"] = ck.get("history", [])
         if any(v.dtype == torch.float16 for v in ck["model"].values()):  # shipped before: keep its record
             files[f.name] = {**before.get(f.name, {"precision": "float16", "metric_gap": None}),
-                             train.DIGEST_KEY: train.weights_sha256(ck["model"])}
+                             checkpoint.DIGEST_KEY: checkpoint.weights_sha256(ck["model"])}
             continue
         full = _val_metrics_of(slim, data)
         half = {**slim, "model": _half(slim["model"])}
@@ -192,9 +178,9 @@ def ship_run(run: Path, data, threads: int = 1, wall_s: float | None = None, kee
         # chapter evaluates, keep full precision unless half precision is within HALF_TOLERANCE.
         snapshot = f.name != "checkpoint.pt"
         keep = half if (snapshot or gap <= HALF_TOLERANCE) else slim
-        train.save_checkpoint(f, keep)
+        checkpoint.save_checkpoint(f, keep)
         files[f.name] = {"precision": "float16" if keep is half else "float32", "metric_gap": gap,
-                         train.DIGEST_KEY: train.weights_sha256(keep["model"])}
+                         checkpoint.DIGEST_KEY: checkpoint.weights_sha256(keep["model"])}
     try:
         cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
     except (OSError, StopIteration):
@@ -212,66 +198,6 @@ def ship_run(run: Path, data, threads: int = 1, wall_s: float | None = None, kee
 
     fileio.write_json(run / "run.json", record)
     return record
-
-
-# Folders the build itself writes into while it runs: a change there says nothing about the code
-# that made a result, so it does not make the recorded commit "-dirty".
-BUILD_OUTPUTS = ("results",)
-
-
-def git_commit() -> str:
-    """The current git commit, with '-dirty' if tracked files outside BUILD_OUTPUTS changed; else 'unknown'."""
-    try:
-        root = home()
-        sha = subprocess.run(["git", "rev-parse", "HEAD"], cwd=root, capture_output=True, text=True,
-                             check=True).stdout.strip()
-        excluded = [f":(exclude){d}" for d in BUILD_OUTPUTS]
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no", "--", ".", *excluded],
-                               cwd=root, capture_output=True, text=True).stdout.strip()
-        return sha + ("-dirty" if dirty else "")
-    except (OSError, subprocess.CalledProcessError):
-        return "unknown"
-
-
-def project_relative(path) -> str:
-    """`path` relative to the project root (POSIX separators) when it lies inside it, else unchanged.
-
-    Results and pages name files this way, so no folder of the machine that built them shows.
-    """
-    p = Path(path)
-    if not p.is_absolute():
-        return p.as_posix()
-    try:
-        return p.resolve().relative_to(home().resolve()).as_posix()
-    except ValueError:
-        return str(path)
-
-
-def dataset_settings(data_dir) -> dict:
-    """The generator settings stored in a dataset's `dataset.json` ({} if absent), less its file
-    manifest (`files`, sizes and hashes): what a run's settings record of its dataset.
-
-    ValueError naming the file when dataset.json is not a readable JSON object."""
-    from . import datasets
-
-    try:
-        meta = datasets.read_meta(data_dir)
-    except datasets.DatasetError as e:
-        raise ValueError(str(e)) from None
-    return {k: v for k, v in (meta or {}).items() if k != "files"}
-
-
-def provenance(command: str, profile: str, seeds, data_dir=None, started: float | None = None) -> dict:
-    """The block every results/*.json carries: how to regenerate each figure in it."""
-    return {
-        "command": command,
-        "profile": profile,
-        "seeds": list(seeds) if not isinstance(seeds, int) else [seeds],
-        "git_commit": git_commit(),
-        "dataset": dataset_settings(data_dir) if data_dir is not None else {},
-        "wall_time_s": None if started is None else round(time.time() - started, 1),
-        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-    }
 
 
 # Run-folder tags of the ablation arms, shared by `reproduce`, `experiments` and `prepare`.

@@ -60,14 +60,14 @@ def build_parser() -> argparse.ArgumentParser:
     e.add_argument("--data", required=True)
     e.add_argument("--split", default="test")
     e.add_argument("--out", default=None, help="JSON file for the metrics")
-    e.set_defaults(func=_call("train:evaluate_main"))
+    e.set_defaults(func=_call("evaluate:evaluate_main"))
     pr = sub.add_parser("predict", help="grasps for one image")
     pr.add_argument("checkpoint")
     pr.add_argument("image")
     pr.add_argument("--out", default=None)
     pr.add_argument("--draw", default=None)
     pr.add_argument("--threshold", type=float, default=0.5)
-    pr.set_defaults(func=_call("train:predict_main"))
+    pr.set_defaults(func=_call("evaluate:predict_main"))
 
     # --- reproduction -------------------------------------------------------
     r = sub.add_parser("reproduce", help="reproduce the papers' tables")

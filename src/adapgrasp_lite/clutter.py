@@ -61,7 +61,7 @@ class WorldConfig:
 
 
 @dataclass
-class Frame:
+class SimFrame:
     """One rendered frame.
 
     rgb (H, W, 3) uint8; depth (H, W) float32 metres (camera z); mask (H, W) int32 instance ids
@@ -257,7 +257,7 @@ class ClutterWorld:
             self.remove(b)
         return len(out)
 
-    def render(self) -> Frame:
+    def render(self) -> SimFrame:
         """RGB, depth and instance mask from the top-down camera (TinyRenderer, CPU)."""
         p, cfg = self.p, self.config
         _, _, rgba, zbuf, seg = p.getCameraImage(cfg.width, cfg.height, self._view, self._proj,
@@ -274,7 +274,7 @@ class ClutterWorld:
         for b in (self.hand, self.marker):
             if b is not None:
                 mask[body == b] = hand_id
-        return Frame(rgb, depth, mask, hand_id if self.hand is not None else -1)
+        return SimFrame(rgb, depth, mask, hand_id if self.hand is not None else -1)
 
     def close(self):
         try:
@@ -414,7 +414,7 @@ def safety_config(world: WorldConfig = WorldConfig(), depth_prioritization: bool
                         aruco_dictionary=MARKER_DICT)
 
 
-def target_of(frame: Frame, objects, g):
+def target_of(frame: SimFrame, objects, g):
     """The object body under grasp g's centre pixel (None for background, tray or the hand)."""
     u, v = int(round(g[0])), int(round(g[1]))
     if not (0 <= v < frame.mask.shape[0] and 0 <= u < frame.mask.shape[1]):
@@ -499,7 +499,7 @@ def hand_poses(seed: int, n: int, world: WorldConfig = WorldConfig(), max_tilt: 
                      float(r.uniform(-max_tilt, max_tilt))) for _ in range(n)]
 
 
-def on_hand(frame: Frame, g) -> bool:
+def on_hand(frame: SimFrame, g) -> bool:
     """Does grasp g's centre pixel lie on the hand (its instance mask)?"""
     u, v = int(round(g[0])), int(round(g[1]))
     return (frame.hand_id > 0 and 0 <= v < frame.mask.shape[0] and 0 <= u < frame.mask.shape[1]
@@ -881,7 +881,8 @@ def plot_robustness(rob: dict, ax=None):
 
 # --- commands ------------------------------------------------------------------------------------------
 
-DETECTORS = {"GR-CNN-M": "grcnn", "AdapGraspNet": "adapgrasp"}
+# The trained models the safety tables compare (the paper ran GR-ConvNet), in table order.
+SAFETY_MODELS = ("grcnn", "adapgrasp")
 
 
 def profile_detectors(profile: str) -> dict:
@@ -891,12 +892,12 @@ def profile_detectors(profile: str) -> dict:
 
 def profile_checkpoints(profile: str) -> dict:
     """{display name: checkpoint path} of the profile's trained detectors (training them if missing)."""
-    from . import artifacts
+    from . import artifacts, registry
 
     out = {}
-    for name, model in DETECTORS.items():
+    for model in SAFETY_MODELS:
         run = Path(artifacts.ensure_checkpoint(model, profile, progress=False))
-        out[name] = run / "checkpoint.pt" if run.is_dir() else run
+        out[registry.DISPLAY[model]] = run / "checkpoint.pt" if run.is_dir() else run
     return out
 
 
@@ -907,10 +908,10 @@ def results_path(name: str, profile: str) -> Path:
 
 
 def _write(name: str, profile: str, table: dict, markdown: str, command: str, seeds, started: float) -> Path:
-    from . import artifacts, results
+    from . import results
 
     table = dict(table)
-    table["provenance"] = artifacts.provenance(command, profile, seeds, started=started)
+    table["provenance"] = results.provenance(command, profile, seeds, started=started)
     return results.write(results_path(name, profile), table, markdown + "\n")
 
 

@@ -130,16 +130,21 @@ def _parse_label(obj, path):
             len(obj), problems)
 
 
-def _read_json(path):
-    """The decoded JSON of a regular file; DatasetError naming the file for anything else
-    (unreadable, not a regular file, not UTF-8, not JSON, numbers beyond Python's digit limit,
-    nesting beyond the recursion limit)."""
+def _read_text(path) -> str:
+    """The UTF-8 text of a regular file; DatasetError naming the file when it cannot be read."""
     try:
-        text = fileio.read_text(path)
+        return fileio.read_text(path)
     except UnicodeDecodeError as e:
         raise DatasetError(path, message=f"cannot read: not UTF-8 text ({e.reason} at byte {e.start})") from None
     except OSError as e:
         raise DatasetError(path, message=f"cannot read: {e.strerror or e}") from None
+
+
+def _read_json(path):
+    """The decoded JSON of a regular file; DatasetError naming the file for anything else
+    (unreadable, not a regular file, not UTF-8, not JSON, numbers beyond Python's digit limit,
+    nesting beyond the recursion limit)."""
+    text = _read_text(path)
     try:
         return json.loads(text)
     except json.JSONDecodeError as e:
@@ -211,12 +216,7 @@ def _numbers(path, lineno: int, line: str, sep, n: int) -> list[float]:
 
 def _read_lines(path) -> list[tuple[int, str]]:
     """Non-empty lines with their 1-based numbers."""
-    try:
-        text = fileio.read_text(path)
-    except UnicodeDecodeError as e:
-        raise DatasetError(path, message=f"cannot read: not UTF-8 text ({e.reason} at byte {e.start})") from None
-    except OSError as e:
-        raise DatasetError(path, message=f"cannot read: {e.strerror or e}") from None
+    text = _read_text(path)
     return [(i + 1, ln.strip()) for i, ln in enumerate(text.splitlines()) if ln.strip()]
 
 
@@ -489,6 +489,19 @@ def check_main(args) -> int:
 
 # ---- torch Dataset ----------------------------------------------------------------------------
 
+def _read_bgr(path) -> np.ndarray:
+    """The image at `path` as a BGR uint8 array; DatasetError naming it when it cannot be read."""
+    import cv2
+
+    try:
+        im = fileio.imread(path, cv2.IMREAD_COLOR)
+    except OSError as e:
+        raise DatasetError(path, message=f"cannot read: {e.strerror or e}") from None
+    if im is None:
+        raise DatasetError(path, message="unreadable image")
+    return im
+
+
 class AdapGraspDataset(torch.utils.data.Dataset):
     """Images and grasps of one split of an AdapGraspDataset-layout folder.
 
@@ -530,15 +543,8 @@ class AdapGraspDataset(torch.utils.data.Dataset):
     def verify_images(self) -> None:
         """DatasetError naming the first image that is not a regular file or cannot be decoded:
         `train` and `evaluate` call it before their work, so a bad image fails in seconds."""
-        import cv2
-
         for _, ip, _, _ in self.items:
-            try:
-                im = fileio.imread(ip, cv2.IMREAD_COLOR)
-            except OSError as e:
-                raise DatasetError(ip, message=f"cannot read: {e.strerror or e}") from None
-            if im is None:
-                raise DatasetError(ip, message="unreadable image")
+            _read_bgr(ip)
 
     def __len__(self) -> int:
         return len(self.items)
@@ -553,13 +559,7 @@ class AdapGraspDataset(torch.utils.data.Dataset):
         import cv2
 
         stem, ip, g, lab = self.items[index]
-        try:
-            bgr = fileio.imread(ip, cv2.IMREAD_COLOR)
-        except OSError as e:
-            raise DatasetError(ip, message=f"cannot read: {e.strerror or e}") from None
-        if bgr is None:
-            raise DatasetError(ip, message="unreadable image")
-        rgb = cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB)
+        rgb = cv2.cvtColor(_read_bgr(ip), cv2.COLOR_BGR2RGB)
         h0, w0 = rgb.shape[:2]
         if self.flipped(index):
             rgb = np.ascontiguousarray(rgb[:, ::-1])
@@ -581,3 +581,23 @@ def collate(batch):
     """[(image (3, H, W), target)] -> (images (B, 3, H, W), [targets])."""
     images, targets = zip(*batch)
     return torch.stack(images), list(targets)
+
+
+def dataset_settings(data_dir) -> dict:
+    """The generator settings stored in a dataset's `dataset.json` ({} if absent), less its file
+    manifest (`files`, sizes and hashes): what a run's settings record of its dataset.
+
+    ValueError naming the file when dataset.json is not a readable JSON object."""
+    try:
+        meta = read_meta(data_dir)
+    except DatasetError as e:
+        raise ValueError(str(e)) from None
+    return {k: v for k, v in (meta or {}).items() if k != "files"}
+
+
+def verify_splits(data, splits) -> None:
+    """Check the labels and decode every image of each split present (train always) before any
+    work: DatasetError naming the first bad file."""
+    for split in splits:
+        if split == "train" or ((Path(data) / f"{split}_img").is_dir() and (Path(data) / f"{split}_label").is_dir()):
+            AdapGraspDataset(data, split, input_size=(1, 1)).verify_images()

@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from . import fileio, grasp
-from .train import CheckpointError, detector_from_checkpoint, load_checkpoint, resolve_checkpoint
+from .checkpoint import CheckpointError, detector_from_checkpoint, load_checkpoint, resolve_checkpoint
 
 METRIC_KEYS = ("gp", "recall", "fw_mae", "fw_mre", "top1")
 METRIC_NAMES = {"gp": "GP (%)", "recall": "recall (%)", "fw_mae": "FW-MAE (px)", "fw_mre": "FW-MRE (%)",
@@ -143,7 +143,7 @@ def evaluate_main(args) -> int:
 
     The checkpoint, the dataset folder (complete, the split present) and the output file are
     checked before any inference; every failure is one line (`errors.fail`)."""
-    from . import artifacts, datasets, errors
+    from . import datasets, errors, results
 
     started = time.time()
     cmd = "evaluate"
@@ -157,15 +157,14 @@ def evaluate_main(args) -> int:
         info = det.checkpoint_info
         out = Path(args.out) if args.out else Path(info["path"]).parent / f"metrics_{args.split}.json"
         fileio.check_output_file(out)
-        from .train import verify_splits
 
-        verify_splits(data, [args.split]) if args.split == "train" else \
+        datasets.verify_splits(data, [args.split]) if args.split == "train" else \
             datasets.AdapGraspDataset(data, args.split, input_size=(1, 1)).verify_images()
         res = evaluate(det, data, args.split)
     except (FileNotFoundError, CheckpointError, ValueError) as e:
         return errors.fail(cmd, e)
     res["checkpoint"] = {"path": str(args.checkpoint), "model": info["model_name"], "epoch": info["epoch"]}
-    res["provenance"] = artifacts.provenance(
+    res["provenance"] = results.provenance(
         f"adapgrasp evaluate {args.checkpoint} --data {args.data} --split {args.split}",
         info["settings"].get("profile", "?"), info["settings"].get("seed", 0), data_dir=args.data, started=started)
     fileio.write_json(out, res)

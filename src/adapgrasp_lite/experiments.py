@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from . import artifacts, camera, profiles, results
+from . import artifacts, camera, errors, profiles, results
 
 # name -> "module:function(args) -> int"
 EXPERIMENTS = {
@@ -396,12 +396,6 @@ def load_results(name: str, profile: str) -> dict:
 # --------------------------------------------------------------------------------------------
 # CLI
 # --------------------------------------------------------------------------------------------
-def _fail(msg, rc: int = 2) -> int:
-    from . import errors
-
-    return errors.fail("sim", msg, rc)
-
-
 def model_suffix(model) -> str:
     """What a results file name adds for the detector that made it: "" for the profile's own
     model (no --model), "-oracle" for the annotation control, else "-<run folder>-<checkpoint
@@ -424,27 +418,27 @@ def main(args) -> int:
     """`adapgrasp sim NAME ...`: look NAME up in EXPERIMENTS and call its `module:function(args)`."""
     name = args.experiment
     if name not in EXPERIMENTS:
-        return _fail(f"unknown experiment {name!r}; choose one of {', '.join(EXPERIMENTS)}")
+        return errors.fail("sim", f"unknown experiment {name!r}; choose one of {', '.join(EXPERIMENTS)}", 2)
     try:
         profiles.get(args.profile)
     except ValueError as e:
-        return _fail(str(e))
+        return errors.fail("sim", str(e), 2)
     if getattr(args, "trials", None) is not None and args.trials < 1:
-        return _fail(f"--trials must be >= 1, got {args.trials}")
+        return errors.fail("sim", f"--trials must be >= 1, got {args.trials}", 2)
     if getattr(args, "workers", 2) is not None and args.workers < 1:
-        return _fail(f"--workers must be >= 1, got {args.workers}")
+        return errors.fail("sim", f"--workers must be >= 1, got {args.workers}", 2)
     model = getattr(args, "model", None)
     if model is not None and model != ORACLE and not Path(model).is_file():
-        return _fail(f"--model {model}: no such checkpoint file (or '{ORACLE}' for the annotation control)")
+        return errors.fail("sim", f"--model {model}: no such checkpoint file (or '{ORACLE}' for the annotation control)", 2)
     mod, fn = EXPERIMENTS[name].split(":")
     try:
         func = getattr(importlib.import_module(f"adapgrasp_lite.{mod}"), fn)
     except (ImportError, AttributeError) as e:
-        return _fail(f"experiment {name!r} is not available ({mod}:{fn}: {e})", 1)
+        return errors.fail("sim", f"experiment {name!r} is not available ({mod}:{fn}: {e})", 1)
     try:
         return int(func(args) or 0)
     except (FileNotFoundError, ValueError) as e:
-        return _fail(str(e), 1)
+        return errors.fail("sim", str(e), 1)
 
 
 # --------------------------------------------------------------------------------------------
@@ -668,9 +662,9 @@ def checkpoint_info(path: str) -> dict:
     FGW & GAW on or off, the dataset generator settings); {"oracle": True} for the control."""
     if path == ORACLE:
         return {"oracle": True}
-    from . import train
+    from .checkpoint import load_checkpoint
 
-    st = train.load_checkpoint(path)
+    st = load_checkpoint(path)
     s = st["settings"]
     return {"path": str(path), "epoch": st["epoch"], "profile": s.get("profile"), "epochs": s.get("epochs"),
             "preset": s.get("preset"), "fgw_gaw": s.get("fgw_gaw"), "dn": s.get("dn"),
@@ -721,7 +715,7 @@ def run_named(name: str, profile: str, model: str | None = None, trials: int | N
             "trials_per_cell": n, "categories": None if categories is None else list(categories),
             "force_threshold_N": force_threshold(), "threshold": DEFAULT_THRESHOLD, "relative": RELATIVE,
             "top_k": TOP_K,
-            "provenance": artifacts.provenance(cmd, profile, [prof.seed], data_dir=data if data.exists() else None,
+            "provenance": results.provenance(cmd, profile, [prof.seed], data_dir=data if data.exists() else None,
                                                started=t0)}
     payload.update(meta)
     if write:

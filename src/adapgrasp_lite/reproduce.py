@@ -7,7 +7,7 @@
 
 Each model is trained once per seed into `runs/<profile>/<model><tag>/` (`artifacts.ensure_checkpoint`:
 a finished run is reused, an interrupted one resumed, so re-running only evaluates) and evaluated on
-the test split with `train.evaluate` (`metrics.evaluate`, threshold 0.5). Table III evaluates the
+the test split with `evaluate.evaluate` (`metrics.evaluate`, threshold 0.5). Table III evaluates the
 epoch snapshots `checkpoint_epochNN.pt` the training loop keeps for it.
 
 Results go to `results/<profile>/<table>.json` and `.md` (`book` and `paper` never overwrite each
@@ -25,11 +25,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import artifacts, profiles, results
+from . import artifacts, profiles, registry, results
 
 TABLES = ("table1", "table2", "table3")
-MODELS = ("ggcnn", "grcnn", "tfgrasp", "adapgrasp")
-DISPLAY = {"ggcnn": "GG-CNN-M", "grcnn": "GR-CNN-M", "tfgrasp": "TF-Grasp-M", "adapgrasp": "AdapGraspNet"}
+# The rows of the paper's Tables I and II, in its order (the baselines first).
+TABLE_ORDER = ("ggcnn", "grcnn", "tfgrasp", "adapgrasp")
 # metric key -> (column title, factor from the metrics' units to the table's, unit)
 COLUMNS = {"fw_mae": ("FW-MAE (pixel)", 1.0, "px"), "fw_mre": ("FW-MRE (%)", 100.0, "%"),
            "gp": ("GP (%)", 100.0, "%"), "recall": ("recall (%)", 100.0, "%"), "top1": ("top-1 (%)", 100.0, "%")}
@@ -74,8 +74,8 @@ def run_tag(seed: int = 0, dn: bool = True) -> str:
 
 def checkpoint(model: str, profile: str, seed: int = 0, dn: bool = True, progress: bool = True) -> Path:
     """The final checkpoint of `model` (trained now if missing or unfinished)."""
-    if model not in MODELS:
-        raise ValueError(f"unknown model {model!r}; choose one of {', '.join(MODELS)}")
+    if model not in TABLE_ORDER:
+        raise ValueError(f"unknown model {model!r}; choose one of {', '.join(TABLE_ORDER)}")
     opts = {"seed": seed}
     if not dn:
         opts["dn"] = False
@@ -95,11 +95,11 @@ def _rel(path) -> str:
 # --------------------------------------------------------------------------------------------
 
 def evaluate_checkpoint(path, data, pr_curve: bool = False) -> dict:
-    """Test-split metrics of one checkpoint (`train.evaluate`, threshold 0.5) plus where they came from."""
-    from . import train
+    """Test-split metrics of one checkpoint (`evaluate.evaluate`, threshold 0.5) plus where they came from."""
+    from . import evaluate
 
-    det = train.load_detector(path)
-    res = train.evaluate(det, data, "test", pr_curve=pr_curve)
+    det = evaluate.load_detector(path)
+    res = evaluate.evaluate(det, data, "test", pr_curve=pr_curve)
     info = det.checkpoint_info
     res["checkpoint"] = _rel(path)
     res["epoch"] = int(info["epoch"])
@@ -126,7 +126,7 @@ def _in_units(res: dict, key: str):
     return float("nan") if v is None else float(v) * COLUMNS[key][1]
 
 
-def model_metrics(profile: str, seeds=(0,), models=MODELS, progress: bool = True) -> dict:
+def model_metrics(profile: str, seeds=(0,), models=TABLE_ORDER, progress: bool = True) -> dict:
     """model -> list (one per seed) of test metrics of its final checkpoint (trains what is missing)."""
     data = artifacts.ensure_dataset(profile, progress=progress)
     out = {}
@@ -152,7 +152,7 @@ def snapshot_rows(epochs: int) -> list[tuple[float, int]]:
 
 def ablation_metrics(profile: str, seeds=(0,), progress: bool = True) -> dict:
     """arm ("dn" | "no_dn") -> rows {fraction, paper_epoch, epoch, epochs, per_seed: [metrics]}."""
-    from . import train
+    from .checkpoint import load_checkpoint
 
     data = artifacts.ensure_dataset(profile, progress=progress)
     out = {}
@@ -160,7 +160,7 @@ def ablation_metrics(profile: str, seeds=(0,), progress: bool = True) -> dict:
         rows = {}
         for s in seeds:
             final = checkpoint("adapgrasp", profile, seed=s, dn=dn, progress=progress)
-            epochs = int(train.load_checkpoint(final)["settings"]["epochs"])
+            epochs = int(load_checkpoint(final)["settings"]["epochs"])
             for f, e in snapshot_rows(epochs):
                 # the last row is the final checkpoint itself (shipped runs keep no copy of it)
                 snap = final if e == epochs else final.parent / f"checkpoint_epoch{e:02d}.pt"
@@ -186,7 +186,7 @@ def _provenance(table: str, profile: str, seeds, started: float) -> dict:
     import torch
 
     cmd = f"adapgrasp reproduce {table} --profile {profile} --seeds {len(seeds)}"
-    p = artifacts.provenance(cmd, profile, list(seeds), data_dir=artifacts.dataset_dir(profile), started=started)
+    p = results.provenance(cmd, profile, list(seeds), data_dir=artifacts.dataset_dir(profile), started=started)
     p["hardware"] = {"device": torch.cuda.get_device_name(0) if torch.cuda.is_available() else "cpu",
                      "machine": platform.machine(), "cpus": os.cpu_count(), "torch_threads": torch.get_num_threads()}
     return p
@@ -215,7 +215,7 @@ def build_table12(table: str, metrics: dict, profile: str, seeds, started: float
             ours["gp_at_recall50"] = summarize([
                 100.0 * _metrics.precision_at_recall(r["pr_curve"], 0.5) if "pr_curve" in r else float("nan")
                 for r in per_seed])
-        rows.append({"model": m, "method": DISPLAY[m],
+        rows.append({"model": m, "method": registry.DISPLAY[m],
                      "ours": ours,
                      "paper": {k: PAPER[table].get(m, {}).get(k) for k in keys},
                      "runs": [{"seed": r["seed"], "checkpoint": r["checkpoint"], "epoch": r["epoch"],
@@ -408,12 +408,12 @@ def plot_pr_curves(res: dict, ax=None):
 
 def quality_fit(profile: str, n_images: int = 16, seed: int = 0) -> dict:
     """baseline -> `PixelwiseDetector.map_statistics` on the first `n_images` test images (trains what is missing)."""
-    from . import baselines, datasets, train
+    from . import baselines, datasets, evaluate
 
     data = artifacts.ensure_dataset(profile, progress=False)
     out = {}
     for m in baselines.NAMES:
-        det = train.load_detector(checkpoint(m, profile, seed=seed, progress=False))
+        det = evaluate.load_detector(checkpoint(m, profile, seed=seed, progress=False))
         ds = datasets.AdapGraspDataset(data, "test", input_size=tuple(det.config["input_size"]))
         images, targets = datasets.collate([ds[i] for i in range(min(n_images, len(ds)))])
         out[m] = det.map_statistics(images, targets)
@@ -425,7 +425,7 @@ def example_predictions(profile: str, n_images: int = 3, seed: int = 0, threshol
 
     Returns (images [RGB uint8], ground truths [(K, 7)], {model: [prediction dicts]}).
     """
-    from . import datasets, evaluate, train
+    from . import datasets, evaluate
 
     data = artifacts.ensure_dataset(profile, progress=False)
     files = sorted((Path(data) / "test_img").glob("*.png"))[:n_images]
@@ -434,8 +434,8 @@ def example_predictions(profile: str, n_images: int = 3, seed: int = 0, threshol
     images = [evaluate.read_image(f) for f in files]
     gts = [datasets.load_adapgrasp_label(Path(data) / "test_label" / f"{f.stem}.json")[0] for f in files]
     preds = {}
-    for m in MODELS:
-        det = train.load_detector(checkpoint(m, profile, seed=seed, progress=False))
+    for m in TABLE_ORDER:
+        det = evaluate.load_detector(checkpoint(m, profile, seed=seed, progress=False))
         preds[m] = [evaluate.predict_image(det, im, threshold=threshold, topk=topk) for im in images]
     return images, gts, preds
 
@@ -461,6 +461,6 @@ def plot_predictions(images, gts, preds: dict, size: float = 3.6):
             if len(g):
                 grasp.plot_grasps(ax, g, linewidth=0.8)
             ax.set_axis_off()
-            ax.set_title(f"{'labels' if c == 'labels' else DISPLAY[c]}, image {j + 1}", fontsize=9)
+            ax.set_title(f"{'labels' if c == 'labels' else registry.DISPLAY[c]}, image {j + 1}", fontsize=9)
     fig.tight_layout()
     return fig

@@ -1,6 +1,7 @@
 """Writing a results file: portable paths, the checkpoints' SHA-256, atomic JSON + Markdown.
 
-Every `results/<profile>/<name>.json` goes through `write`, whichever experiment made it:
+Every `results/<profile>/<name>.json` carries a `provenance(...)` block and goes through `write`,
+whichever experiment made it:
 
 - every string that is an absolute path inside the project is written relative to the project
   root (`runs/book/adapgrasp/checkpoint.pt`), so no folder of the machine that built it shows;
@@ -13,9 +14,27 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from . import artifacts, fileio
+import datetime as _dt
+import time
+
+from . import fileio, project
 
 CHECKPOINT_SUFFIX = ".pt"
+
+
+def provenance(command: str, profile: str, seeds, data_dir=None, started: float | None = None) -> dict:
+    """The block every results/*.json carries: how to regenerate each figure in it."""
+    from . import datasets  # torch-heavy: only when a dataset is described
+
+    return {
+        "command": command,
+        "profile": profile,
+        "seeds": list(seeds) if not isinstance(seeds, int) else [seeds],
+        "git_commit": project.git_commit(),
+        "dataset": datasets.dataset_settings(data_dir) if data_dir is not None else {},
+        "wall_time_s": None if started is None else round(time.time() - started, 1),
+        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+    }
 
 
 def portable(obj):
@@ -25,7 +44,7 @@ def portable(obj):
     if isinstance(obj, (list, tuple)):
         return [portable(v) for v in obj]
     if isinstance(obj, Path) or (isinstance(obj, str) and os.path.isabs(obj)):
-        return artifacts.project_relative(obj)
+        return project.project_relative(obj)
     return obj
 
 
@@ -41,7 +60,7 @@ def checkpoint_files(obj) -> list[str]:
             for v in o:
                 walk(v)
         elif isinstance(o, str) and o.endswith(CHECKPOINT_SUFFIX):
-            p = Path(o) if os.path.isabs(o) else artifacts.home() / o
+            p = Path(o) if os.path.isabs(o) else project.home() / o
             if p.is_file():
                 found.add(o)
 
@@ -53,7 +72,7 @@ def checkpoint_digests(obj) -> dict[str, str]:
     """{checkpoint path as written: SHA-256 of the file} for every checkpoint `obj` names."""
     out = {}
     for name in checkpoint_files(obj):
-        p = Path(name) if os.path.isabs(name) else artifacts.home() / name
+        p = Path(name) if os.path.isabs(name) else project.home() / name
         out[name] = fileio.sha256_file(p)
     return out
 

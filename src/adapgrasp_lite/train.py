@@ -21,191 +21,38 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import pickle
 import random
-import re
 import sys
 import time
-import zipfile
 from pathlib import Path
 
 import numpy as np
 import torch
 
 from . import fileio, grasp, profiles
-
-CHECKPOINT_FORMAT = "adapgrasp-lite-checkpoint"
-CHECKPOINT_VERSION = 1
-MODELS = ("adapgrasp", "ggcnn", "grcnn", "tfgrasp")
-# Snapshot epochs for the Table III ablation: the paper evaluates at 10, 20, 30, 40, 50 of 50.
-SNAPSHOT_FRACTIONS = (0.2, 0.4, 0.6, 0.8, 1.0)
-# Uniform GAW of the "without FGW & GAW" targets (AdapGrasp Table V baseline).
-UNIFORM_GAW = 0.5
-
-
-class CheckpointError(ValueError):
-    """A file that is not one of our checkpoints, or one of another configuration."""
-
-
-# --------------------------------------------------------------------------------------------
-# Schedule
-# --------------------------------------------------------------------------------------------
-
-@dataclasses.dataclass(frozen=True)
-class Schedule:
-    """Optimiser and learning-rate schedule (AdamW, one step decay).
-
-    lr, lr_backbone   learning rates of the head/transformer and of parameters named `backbone.*`
-    weight_decay      AdamW weight decay
-    clip              max gradient norm (0 disables clipping)
-    batch_size        images per optimiser step, summed over all processes
-    drop_at           fraction of the epochs after which lr is multiplied by `gamma`
-                      (the paper: after epoch 20 of 50 = 0.4)
-    gamma             the decay factor
-    """
-
-    lr: float = 1e-4
-    lr_backbone: float = 1e-5
-    weight_decay: float = 1e-4
-    clip: float = 0.1
-    batch_size: int = 16
-    drop_at: float = 0.4
-    gamma: float = 0.1
-
-    def drop_epoch(self, epochs: int) -> int:
-        """Number of epochs run at the full lr: round(drop_at * epochs), at least 1."""
-        return max(1, int(round(self.drop_at * epochs)))
-
-    def lr_factor(self, epoch: int, epochs: int) -> float:
-        """Multiplier of the base lr in 0-based `epoch` of `epochs`."""
-        return 1.0 if epoch < self.drop_epoch(epochs) else self.gamma
-
-
-SCHEDULES = {
-    # The paper (Sec. IV.A and the official DINO configuration): a pretrained ResNet-50 backbone
-    # fine-tuned at a tenth of the transformer's lr.
-    "paper": Schedule(lr=1e-4, lr_backbone=1e-5, batch_size=16),
-    # The small CPU model learns its backbone from scratch in minutes: the backbone needs the full
-    # lr (a 1e-5 lr leaves a random backbone random), a few hundred steps need a higher lr, and
-    # the decay comes late (75 % of the epochs) because a short run is still far from converged
-    # at 40 %.
-    # Batch 4 rather than 8: the convergence probes (chapter "Training on a CPU") show that
-    # optimiser steps, not images, are what the small model is short of; batch 4 runs 2.65
-    # steps/s against batch 8's 1.97 on one core (10.6 vs 15.8 img/s).
-    "cpu": Schedule(lr=4e-4, lr_backbone=4e-4, batch_size=4, drop_at=0.75),
-    # GG-CNN-M / GR-CNN-M / TF-Grasp-M: trained from scratch, same optimiser and decay rule.
-    "baseline": Schedule(lr=1e-3, lr_backbone=1e-3, batch_size=8),
-}
-
+from .checkpoint import (CHECKPOINT_FORMAT, CHECKPOINT_VERSION, CheckpointError, detector_from_checkpoint,
+                         load_checkpoint, save_checkpoint)
+from .registry import build_detector, resolve_config, with_dn
+from .schedule import Schedule, schedule_for
 
 # The loss of each of the first STEP_LOSSES optimiser steps is kept in the first log row
 # ("step_losses"): a test retrains those steps from the recorded seed and compares, the proof
 # that a shipped checkpoint comes from this code.
 STEP_LOSSES = 32
 
-SCHEDULE_KEYS = tuple(f.name for f in dataclasses.fields(Schedule))
+# Snapshot epochs for the Table III ablation: the paper evaluates at 10, 20, 30, 40, 50 of 50.
+SNAPSHOT_FRACTIONS = (0.2, 0.4, 0.6, 0.8, 1.0)
+# Uniform GAW of the "without FGW & GAW" targets (AdapGrasp Table V baseline).
+UNIFORM_GAW = 0.5
 
 
-def schedule_for(model: str, preset: str, config: dict | None = None) -> Schedule:
-    """The schedule of `model` with preset `preset`; schedule keys in `config` override it.
-
-    AdapGraspNet: `SCHEDULES["paper"]` or `SCHEDULES["cpu"]`. A baseline's default config carries
-    its own `lr`, `batch_size`, `weight_decay` (`baselines.default_config`), which win over
-    `SCHEDULES["baseline"]`.
-    """
-    if model == "adapgrasp":
-        base = SCHEDULES["paper" if preset == "paper" else "cpu"]
-    else:
-        base = SCHEDULES["baseline"]
-    over = {k: (config or {})[k] for k in SCHEDULE_KEYS if k in (config or {})}
-    if "lr" in over and "lr_backbone" not in over:
-        over["lr_backbone"] = over["lr"]
-    return dataclasses.replace(base, **over)
-
+# --------------------------------------------------------------------------------------------
+# Schedule
+# --------------------------------------------------------------------------------------------
 
 # --------------------------------------------------------------------------------------------
 # Detectors
 # --------------------------------------------------------------------------------------------
-
-def _build_adapgrasp(config: dict):
-    """AdapGraspNet from its config dict; the schedule keys and "preset" a recipe dict may carry
-    (read by `schedule_for` / `resolve_config`) are not model fields and are left out."""
-    from . import model as _model
-
-    cfg = {k: v for k, v in config.items() if k not in SCHEDULE_KEYS and k != "preset"}
-    return _model.AdapGraspNet(_model.ModelConfig.from_dict(cfg))
-
-
-def _build_baseline(name: str):
-    def build(config: dict):
-        from . import baselines
-
-        return baselines.build(name, config)
-
-    return build
-
-
-# name -> builder(config dict) -> detector. Tests add small detectors with monkeypatch.setitem.
-DETECTORS = {"adapgrasp": _build_adapgrasp, **{n: _build_baseline(n) for n in MODELS[1:]}}
-
-
-def build_detector(name: str, config: dict):
-    """The detector `name` built from its config dict (as stored in `detector.config`)."""
-    if name not in DETECTORS:
-        raise ValueError(f"unknown model {name!r}; choose one of {', '.join(DETECTORS)}")
-    return DETECTORS[name](dict(config))
-
-
-def resolve_config(model: str, config) -> tuple[str, dict]:
-    """(preset name, config dict) from a preset name, a dict, or a path to a JSON file.
-
-    For AdapGraspNet the presets are `model.PRESETS` ("cpu", "paper"); a baseline has one
-    default (`baselines.default_config(name)`), used for any preset name.
-    """
-    if isinstance(config, dict):
-        return str(config.get("preset", "custom")), dict(config)
-    config = str(config)
-    if config.endswith(".json"):
-        p = Path(config)
-        if not p.exists():
-            raise FileNotFoundError(f"config file {p} does not exist")
-        try:
-            d = json.loads(fileio.read_text(p))
-        except (OSError, UnicodeDecodeError) as e:
-            raise ValueError(f"config file {p} cannot be read ({e})") from None
-        except (json.JSONDecodeError, RecursionError) as e:
-            raise ValueError(f"config file {p} is not valid JSON: {e}") from None
-        if not isinstance(d, dict):
-            raise ValueError(f"config file {p} must hold a JSON object")
-        return str(d.get("preset", p.stem)), d
-    if model == "adapgrasp":
-        from . import model as _model
-
-        if config not in _model.PRESETS:
-            raise ValueError(f"unknown AdapGraspNet preset {config!r}; choose one of {', '.join(_model.PRESETS)}")
-        return config, _model.ModelConfig.preset(config).to_dict()
-    if model in MODELS:
-        from . import baselines
-        from . import model as _model
-
-        if config not in _model.PRESETS:  # a baseline has one size; a preset name other than these is a typo
-            raise ValueError(f"unknown preset {config!r} for {model} (field --config); choose one of "
-                             f"{', '.join(_model.PRESETS)} or a .json config file")
-        return config, dict(baselines.default_config(model))
-    # test detectors registered in DETECTORS carry their own default
-    return config, {}
-
-
-def _apply_dn(model: str, config: dict, dn: bool) -> dict:
-    """The config with grasp noise queries switched off when `dn` is False (AdapGraspNet only)."""
-    if dn:
-        return config
-    if model != "adapgrasp":
-        raise ValueError(f"--no-dn applies to AdapGraspNet only, not to {model!r}")
-    out = dict(config)
-    out["use_dn"] = False
-    return out
-
 
 # --------------------------------------------------------------------------------------------
 # Checkpoints
@@ -242,150 +89,6 @@ def _seed_epoch(seed: int, epoch: int, rank: int) -> None:
     torch.manual_seed(s)
     np.random.seed(s)
     random.seed(s)
-
-
-DIGEST_KEY = "weights_sha256"
-
-
-def weights_sha256(state: dict) -> str:
-    """Hex SHA-256 of a state dict: per key in sorted order its name, dtype, shape and the raw
-    bytes of the tensor. It depends on the weights only, not on how torch.save laid out the file,
-    so it identifies the numbers a checkpoint holds."""
-    import hashlib
-
-    h = hashlib.sha256()
-    for k in sorted(state):
-        t = state[k]
-        if not torch.is_tensor(t):
-            raise CheckpointError(f"weight {k!r} is not a tensor")
-        flat = t.detach().cpu().contiguous().reshape(-1)
-        data = flat.view(torch.uint8).numpy().tobytes()
-        h.update(f"{k}\0{t.dtype}\0{tuple(t.shape)}\0{len(data)}\0".encode())
-        h.update(data)
-    return h.hexdigest()
-
-
-def with_digest(obj: dict) -> dict:
-    """`obj` with DIGEST_KEY set to the SHA-256 of its "model" state dict (`weights_sha256`)."""
-    return {**obj, DIGEST_KEY: weights_sha256(obj["model"])}
-
-
-def save_checkpoint(path, obj: dict) -> None:
-    """Write a checkpoint dict atomically (a failure leaves the previous file intact).
-
-    A dict with a "model" state dict is written with its DIGEST_KEY set to the SHA-256 of those
-    weights (`with_digest`), so the digest always describes the weights in the file and
-    `load_checkpoint` detects any later damage. A failure to write (a full disk makes torch report "basic_ios::clear: iostream error") is
-    an OSError naming the file."""
-    if isinstance(obj.get("model"), dict):
-        obj = with_digest(obj)
-    try:
-        with fileio.atomic_path(path) as tmp:
-            torch.save(obj, tmp)
-    except RuntimeError as e:
-        import shutil
-
-        why = str(e).strip().splitlines()[-1] if str(e).strip() else type(e).__name__
-        try:
-            full = shutil.disk_usage(Path(path).parent).free < (1 << 20)
-        except OSError:
-            full = False
-        raise OSError(0, "cannot write the checkpoint: no space left on device" if full else
-                      f"cannot write the checkpoint ({why}; disk full?)", str(path)) from None
-
-
-def resolve_checkpoint(path) -> Path:
-    """A checkpoint path as the user may write it: RUN/checkpoint.pt, RUN/checkpoint, or RUN."""
-    path = Path(path)
-    if path.is_dir():
-        path = path / "checkpoint.pt"
-    elif not path.exists() and path.suffix != ".pt" and path.with_name(path.name + ".pt").exists():
-        path = path.with_name(path.name + ".pt")
-    if not path.exists():
-        raise FileNotFoundError(f"checkpoint {path} does not exist")
-    return path
-
-
-def load_checkpoint(path) -> dict:
-    """Load one of our checkpoints with `weights_only=True`; a clear CheckpointError otherwise."""
-    path = resolve_checkpoint(path)
-    if not zipfile.is_zipfile(path):  # torch.save writes a zip archive
-        raise CheckpointError(f"{path} is not a readable torch checkpoint (not a torch.save archive)")
-    try:
-        ck = torch.load(path, map_location="cpu", weights_only=True)
-    except pickle.UnpicklingError as e:
-        why = re.search(r"Unsupported global: GLOBAL (\S+)", str(e))
-        raise CheckpointError(f"{path} is not an adapgrasp-lite checkpoint: it holds Python objects that "
-                              f"safe (weights_only) loading refuses"
-                              + (f" ({why.group(1)})" if why else "")) from None
-    except (RuntimeError, EOFError, OSError, ValueError) as e:
-        raise CheckpointError(f"{path} is not a readable torch checkpoint ({type(e).__name__}: "
-                              f"{str(e).strip().splitlines()[0] if str(e).strip() else ''})") from None
-    if not isinstance(ck, dict) or ck.get("format") != CHECKPOINT_FORMAT:
-        raise CheckpointError(f"{path} is not an adapgrasp-lite checkpoint (no '{CHECKPOINT_FORMAT}' format tag)")
-    if ck.get("version") != CHECKPOINT_VERSION:
-        raise CheckpointError(f"{path} has checkpoint version {ck.get('version')}, this code reads {CHECKPOINT_VERSION}")
-    for key in ("model_name", "config", "model", "epoch", "settings"):
-        if key not in ck:
-            raise CheckpointError(f"{path} lacks the field {key!r}")
-    if not isinstance(ck["model"], dict) or not all(torch.is_tensor(v) for v in ck["model"].values()):
-        raise CheckpointError(f"{path}: the field 'model' is not a state dict of tensors")
-    _verify_digest(ck, path)
-    return ck
-
-
-def recorded_digest(path):
-    """The weights' SHA-256 recorded for the checkpoint file `path`: its own DIGEST_KEY, else the
-    entry `files[<name>].weights_sha256` of the `run.json` beside it (how the shipped checkpoints
-    committed before checkpoints carried a digest are covered without rewriting them), else None.
-    An unreadable run.json records nothing."""
-    path = Path(path)
-    meta = path.parent / "run.json"
-    if not fileio.is_regular(meta):
-        return None
-    try:
-        rec = json.loads(fileio.read_text(meta)).get("files", {}).get(path.name, {})
-    except (OSError, ValueError, AttributeError, RecursionError):
-        return None
-    return rec.get(DIGEST_KEY) if isinstance(rec, dict) else None
-
-
-def _verify_digest(ck: dict, path) -> None:
-    """CheckpointError when the weights do not hash to their recorded SHA-256 (a damaged file)."""
-    want = ck.get(DIGEST_KEY) or recorded_digest(path)
-    if want is None:
-        return
-    if weights_sha256(ck["model"]) != want:
-        raise CheckpointError(f"{path}: the weights do not match their recorded SHA-256 (the file is damaged); "
-                              f"restore it or train it again")
-
-
-def detector_from_checkpoint(ck: dict, path="checkpoint"):
-    """Rebuild the detector of a loaded checkpoint dict and load its weights (CPU, train mode)."""
-    try:
-        det = build_detector(ck["model_name"], ck["config"])
-    except (TypeError, ValueError, KeyError) as e:
-        raise CheckpointError(f"{path} was written for another model configuration: cannot build "
-                              f"{ck['model_name']!r} from its config ({e})") from None
-    bad = next((k for k, v in ck["model"].items() if v.is_floating_point() and torch.isnan(v).any()), None)
-    if bad is not None:
-        raise CheckpointError(f"{path}: the weight {bad!r} holds NaN; the model cannot predict (retrain it)")
-    missing, unexpected = _state_mismatch(det, ck["model"])
-    if missing or unexpected:
-        raise CheckpointError(f"{path} was written for another model configuration: "
-                              f"missing weights {missing[:3]}, unexpected weights {unexpected[:3]}")
-    try:
-        det.load_state_dict(ck["model"])
-    except RuntimeError as e:
-        raise CheckpointError(f"{path} was written for another model configuration: "
-                              f"{str(e).splitlines()[0]} ...") from None
-    return det
-
-
-def _state_mismatch(module, state: dict):
-    own = set(module.state_dict().keys())
-    got = set(state.keys())
-    return sorted(own - got), sorted(got - own)
 
 
 def _settings_diff(a: dict, b: dict) -> list[str]:
@@ -530,14 +233,14 @@ def run_settings(model: str, data, config="cpu", profile: str = "book", epochs: 
     if epochs < 1:
         raise ValueError(f"epochs must be >= 1, got {epochs}")
     preset, cfg = resolve_config(model, config)
-    cfg = _apply_dn(model, cfg, dn)
+    cfg = with_dn(model, cfg, dn)
     sched = schedule_for(model, preset, cfg)
-    from . import artifacts
+    from . import datasets
 
     return _jsonable({
         "model": model, "config": cfg, "preset": preset, "profile": profile, "epochs": epochs,
         "seed": seed, "dn": dn, "fgw_gaw": fgw_gaw, "schedule": dataclasses.asdict(sched),
-        "dataset": artifacts.dataset_settings(data), "world_size": world, "hflip": True,
+        "dataset": datasets.dataset_settings(data), "world_size": world, "hflip": True,
     })
 
 
@@ -599,7 +302,7 @@ def train(model: str = "adapgrasp", data=None, out=None, config="cpu", profile: 
         raise ValueError(f"max_steps must be >= 1, got {max_steps}")
     datasets.require_complete(data)
     if max_steps is None:
-        verify_splits(data, ("train", "val"))
+        datasets.verify_splits(data, ("train", "val"))
     settings = run_settings(model, data, config=config, profile=profile, epochs=epochs, seed=seed, dn=dn,
                             fgw_gaw=fgw_gaw, world=int(os.environ.get("WORLD_SIZE", "1")))
     kw = dict(resume=resume, progress=progress, eval_every=eval_every, max_steps=max_steps, force=force,
@@ -611,16 +314,6 @@ def train(model: str = "adapgrasp", data=None, out=None, config="cpu", profile: 
             f"wait for it to end or choose another --out")
     with fileio.folder_lock(out / LOCK_NAME, wait=False, busy_message=busy):
         return _train(model, data, out, settings, **kw)
-
-
-def verify_splits(data, splits) -> None:
-    """Check the labels and decode every image of each split present (train always) before any
-    work: DatasetError naming the first bad file."""
-    from . import datasets
-
-    for split in splits:
-        if split == "train" or ((Path(data) / f"{split}_img").is_dir() and (Path(data) / f"{split}_label").is_dir()):
-            datasets.AdapGraspDataset(data, split, input_size=(1, 1)).verify_images()
 
 
 def _train(model, data: Path, out: Path, settings: dict, resume, progress, eval_every, max_steps, force,
@@ -853,27 +546,4 @@ def main(args) -> int:
     return 0
 
 
-def evaluate_main(args) -> int:
-    from . import evaluate as _evaluate
 
-    return _evaluate.evaluate_main(args)
-
-
-def predict_main(args) -> int:
-    from . import evaluate as _evaluate
-
-    return _evaluate.predict_main(args)
-
-
-def evaluate(detector, data=None, split: str = "test", threshold: float = 0.5, batch_size: int = 8, **kw) -> dict:
-    """`evaluate.evaluate`: GP, recall, FW-MAE, FW-MRE, top-1 and the PR curve on a split."""
-    from . import evaluate as _evaluate
-
-    return _evaluate.evaluate(detector, data, split, threshold=threshold, batch_size=batch_size, **kw)
-
-
-def load_detector(checkpoint):
-    """`evaluate.load_detector`: the checkpoint's detector in eval mode."""
-    from . import evaluate as _evaluate
-
-    return _evaluate.load_detector(checkpoint)

@@ -16,7 +16,7 @@ Choices shared by the three (stated in chapter 08):
   `peak_min_distance` map px apart above `peak_threshold`, h = the mean jaw size of the training
   labels (the maps carry no h; GG-CNN's h = w / 2 with h_mode "ratio"), score = GAW = the
   filtered quality clipped to [0, 1] (raw, not snapped to the four levels).
-- optimiser (read by `train.schedule_for` from the keys lr, batch_size, weight_decay, clip): Adam
+- optimiser (read by `schedule.schedule_for` from the keys lr, batch_size, weight_decay, clip): Adam
   (AdamW without weight decay), no gradient clipping, batch 8, lr 1e-3 for GG-CNN and GR-ConvNet
   (their papers), 1e-4 for the transformer (the rate of AdapGraspNet's transformer: a transformer
   trained from scratch is unstable at 1e-3, and 1e-4 left it far from fitting in the book's
@@ -37,7 +37,6 @@ from .detector import PixelwiseDetector
 from .maps import grasps_to_maps, maps_to_grasps, peak_local_max
 
 NAMES = ("ggcnn", "grcnn", "tfgrasp")
-DISPLAY = {"ggcnn": "GG-CNN-M", "grcnn": "GR-CNN-M", "tfgrasp": "TF-Grasp-M"}
 
 _COMMON = {
     "input_size": [120, 160],
@@ -56,7 +55,7 @@ _COMMON = {
     # the quality loss balanced between painted and unpainted pixels, the other maps on painted
     # pixels only (`detector.painted_losses`); "pixel" is the originals' mean over all pixels
     "loss_weighting": "painted",
-    # schedule keys read by `train.schedule_for`: AdamW with no weight decay is Adam, no clipping
+    # schedule keys read by `schedule.schedule_for`: AdamW with no weight decay is Adam, no clipping
     "weight_decay": 0.0,
     "clip": 0.0,
 }
@@ -94,5 +93,5 @@ def build(name: str, config: dict | None = None) -> PixelwiseDetector:
     return PixelwiseDetector(net, cfg)
 
 
-__all__ = ["NAMES", "DISPLAY", "build", "default_config", "grasps_to_maps", "maps_to_grasps", "peak_local_max",
+__all__ = ["NAMES", "build", "default_config", "grasps_to_maps", "maps_to_grasps", "peak_local_max",
            "PixelwiseDetector", "maps", "nets"]

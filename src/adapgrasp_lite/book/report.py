@@ -412,7 +412,7 @@ def write(profile: str, out_dir=None) -> dict:
     """
     report = build(profile)
     out = Path(out_dir) if out_dir is not None else reproduce.results_dir(profile)
-    report["provenance"] = artifacts.provenance(f"adapgrasp report --profile {profile}", profile, [])
+    report["provenance"] = results.provenance(f"adapgrasp report --profile {profile}", profile, [])
     fileio.write_json(out / "report.json", report)
     fileio.write_text(out / "report.csv", to_csv(report))
     report["files"] = [artifacts.project_relative(out / n) for n in ("report.json", "report.csv")]
