@@ -25,7 +25,11 @@ import time
 
 import torch
 
-from adapgrasp_lite import artifacts, datasets, fileio, registry, reproduce, train
+from adapgrasp_lite.training import artifacts, train
+from adapgrasp_lite.data import datasets
+from adapgrasp_lite.util import fileio
+from adapgrasp_lite.models import registry
+from adapgrasp_lite.experiments import reproduce
 
 
 def batch_for(model_name: str, config: dict, data, n: int):

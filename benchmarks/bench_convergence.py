@@ -23,7 +23,9 @@ import tempfile
 import time
 from pathlib import Path
 
-from adapgrasp_lite import artifacts, checkpoint, fileio, registry, train
+from adapgrasp_lite.training import artifacts, train
+from adapgrasp_lite.models import checkpoint, registry
+from adapgrasp_lite.util import fileio
 
 # name -> (model, preset, config overrides incl. schedule keys, what it tests)
 VARIANTS = {

@@ -28,7 +28,9 @@ import time
 
 import numpy as np
 
-from adapgrasp_lite import artifacts, fileio, geometry, grasp
+from adapgrasp_lite.training import artifacts
+from adapgrasp_lite.util import fileio
+from adapgrasp_lite.core import geometry, grasp
 
 IMAGE_H, IMAGE_W = 480, 640
 

@@ -18,7 +18,7 @@ import time
 import numpy as np
 import torch
 
-from adapgrasp_lite.model import AdapGraspNet, ModelConfig
+from adapgrasp_lite.models.adapgrasp import AdapGraspNet, ModelConfig
 
 
 def rate(fn, images: int, repeats: int) -> tuple[float, float]:

@@ -22,9 +22,9 @@ from pathlib import Path
 
 import numpy as np
 
-from adapgrasp_lite import sim
-from adapgrasp_lite.synth import generator, scene as S
-from adapgrasp_lite.synth import validate as V
+from adapgrasp_lite.sim import physics as sim
+from adapgrasp_lite.data.synth import generator, scene as S
+from adapgrasp_lite.data.synth import validate as V
 
 TARGET_3000_S = 300.0
 TRIAL_TARGET_S = 0.5

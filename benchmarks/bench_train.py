@@ -18,12 +18,14 @@ import time
 
 import torch
 
-from adapgrasp_lite import artifacts, profiles, registry, schedule, train
+from adapgrasp_lite.training import artifacts, train
+from adapgrasp_lite.core import profiles
+from adapgrasp_lite.models import registry, schedule
 
 
 def _batches(model_cfg, batch, steps, data):
     if data is not None:
-        from adapgrasp_lite import datasets
+        from adapgrasp_lite.data import datasets
 
         ds = train.TrainTargets(train._dataset(data, "train", model_cfg["input_size"], hflip=True, seed=0))
         ds.set_epoch(0)

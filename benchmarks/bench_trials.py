@@ -24,8 +24,10 @@ import time
 
 import numpy as np
 
-from adapgrasp_lite import artifacts, experiments, fileio
-from adapgrasp_lite.synth import catalogue
+from adapgrasp_lite.training import artifacts
+from adapgrasp_lite.experiments import adapgrasp_sim as experiments
+from adapgrasp_lite.util import fileio
+from adapgrasp_lite.core import catalogue
 
 TRIAL_TARGET_S = 0.5
 TABLE5_TRIALS = 220

@@ -73,8 +73,8 @@ def _one(case: dict, tmp: str, i: int) -> dict:
 def main() -> int:
     cases = json.loads(sys.stdin.read())
     import adapgrasp_lite.cli  # noqa: F401  (import once, before forking)
-    import adapgrasp_lite.datasets  # noqa: F401
-    import adapgrasp_lite.evaluate  # noqa: F401
+    import adapgrasp_lite.data.datasets  # noqa: F401
+    import adapgrasp_lite.training.evaluate  # noqa: F401
     import torch
 
     torch.set_num_threads(1)

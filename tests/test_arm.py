@@ -3,7 +3,9 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from adapgrasp_lite import arm, camera, experiments, sim
+from adapgrasp_lite.experiments import arm, adapgrasp_sim as experiments
+from adapgrasp_lite.core import camera
+from adapgrasp_lite.sim import physics as sim
 
 
 @pytest.fixture

@@ -22,8 +22,13 @@ import torch
 
 import cli_runner
 import tiny_detector
-from adapgrasp_lite import checkpoint, cli, datasets, errors, experiments, fileio, train
-from adapgrasp_lite.synth import generator
+from adapgrasp_lite.models import checkpoint
+from adapgrasp_lite import cli
+from adapgrasp_lite.data import datasets
+from adapgrasp_lite.util import errors, fileio
+from adapgrasp_lite.experiments import adapgrasp_sim as experiments
+from adapgrasp_lite.training import train
+from adapgrasp_lite.data.synth import generator
 
 # GG-CNN-M at the tiny dataset's own size: a real `adapgrasp train` model that trains in a second
 GGCNN_TINY = {"input_size": [48, 64], "filters": [4, 4, 4, 4, 4, 4], "batch_size": 4}
@@ -45,7 +50,7 @@ def tiny(tmp_path):
 @pytest.fixture
 def cfg(tmp_path):
     p = tmp_path / "ggcnn_tiny.json"
-    p.write_text(json.dumps({**__import__("adapgrasp_lite.baselines", fromlist=["x"]).default_config("ggcnn"),
+    p.write_text(json.dumps({**__import__("adapgrasp_lite.models.baselines", fromlist=["x"]).default_config("ggcnn"),
                              **GGCNN_TINY}))
     return p
 
@@ -138,7 +143,7 @@ def test_a_second_writer_of_a_run_folder_is_refused(tiny, cfg, tmp_path, capsys)
 # ---- 3. output locations checked before the work ----------------------------------------------
 
 def test_output_locations_are_checked_before_any_work(run, tiny, cfg, tmp_path, capsys, monkeypatch):
-    from adapgrasp_lite import evaluate as ev
+    from adapgrasp_lite.training import evaluate as ev
 
     afile = tmp_path / "afile"
     afile.write_text("x")
@@ -292,7 +297,7 @@ def test_nan_weights_are_an_error_not_zero_grasps(run, tiny, tmp_path, capsys):
     checkpoint.save_checkpoint(tmp_path / "nan.pt", ck)
     assert cli.main(["predict", str(tmp_path / "nan.pt"), str(tiny / "test_img" / "0000.png")]) == 1
     assert "holds NaN" in _last_err(capsys)
-    from adapgrasp_lite import evaluate as ev
+    from adapgrasp_lite.training import evaluate as ev
 
     with pytest.raises(ev.NonFiniteOutput, match="non-finite scores"):
         ev.check_finite({"scores": np.array([0.5, np.nan]), "grasps": np.zeros((2, 7))}, "image 3")

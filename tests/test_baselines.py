@@ -1,4 +1,4 @@
-"""Pixel-wise baselines (`adapgrasp_lite.baselines`): label conversion, peak decoding, the detector contract.
+"""Pixel-wise baselines (`adapgrasp_lite.models.baselines`): label conversion, peak decoding, the detector contract.
 
 Expectations are independent of the code under test: shapely decides which pixel centres lie
 in a rectangle, hand-made images fix where the peaks are, and decoding must return the grasp
@@ -12,9 +12,9 @@ import torch
 from shapely import contains_xy
 from shapely.geometry import Polygon
 
-from adapgrasp_lite import baselines as B
-from adapgrasp_lite import grasp as G
-from adapgrasp_lite.baselines import maps as M
+from adapgrasp_lite.models import baselines as B
+from adapgrasp_lite.core import grasp as G
+from adapgrasp_lite.models.baselines import maps as M
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -305,7 +305,7 @@ def test_map_statistics_compares_prediction_and_target_on_painted_pixels():
 
 
 def test_painted_weighting_balances_quality_and_ignores_background_maps():
-    from adapgrasp_lite.baselines.detector import painted_losses
+    from adapgrasp_lite.models.baselines.detector import painted_losses
 
     target = torch.zeros(1, 5, 2, 2)
     target[0, :, 0, 0] = torch.tensor([0.875, 1.0, 0.0, 0.3, 0.2])    # one painted pixel

@@ -14,7 +14,7 @@ from conftest import ROOT
 
 # --- tables -------------------------------------------------------------------------------------
 def test_markdown_table_renders_as_an_html_table():
-    from adapgrasp_lite import results
+    from adapgrasp_lite.training import results
     from adapgrasp_lite.book import tables
 
     md = results.markdown_table(["Method", "GP (%)", "a|b"], [["AdapGraspNet", 31.75, "x|y"]])
@@ -39,7 +39,7 @@ def test_prose_stays_prose():
 @pytest.mark.parametrize("n, shape", [(1, (1, 1)), (2, (1, 2)), (3, (1, 3)), (4, (2, 3)), (5, (2, 3)), (7, (3, 3)),
                                       (22, (8, 3))])
 def test_grid_shape_never_exceeds_three_columns(n, shape):
-    from adapgrasp_lite import plotting
+    from adapgrasp_lite.util import plotting
 
     assert plotting.grid_shape(n) == shape
     rows, cols = shape
@@ -52,7 +52,7 @@ def test_panels_returns_n_axes_and_removes_the_rest():
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from adapgrasp_lite import plotting
+    from adapgrasp_lite.util import plotting
 
     fig, axes = plotting.panels(5, panel_size=(4.0, 3.0))
     assert len(axes) == 5 and len(fig.axes) == 5
@@ -73,7 +73,7 @@ def project(tmp_path, monkeypatch):
 
 
 def test_results_write_makes_paths_relative_and_hashes_checkpoints(project):
-    from adapgrasp_lite import results
+    from adapgrasp_lite.training import results
 
     ck = project / "runs" / "book" / "m" / "checkpoint.pt"
     ck.parent.mkdir(parents=True)
@@ -90,7 +90,7 @@ def test_results_write_makes_paths_relative_and_hashes_checkpoints(project):
 
 
 def test_git_commit_ignores_what_the_build_writes(project):
-    from adapgrasp_lite import artifacts
+    from adapgrasp_lite.training import artifacts
 
     git = lambda *a: subprocess.run(["git", *a], cwd=project, check=True, capture_output=True)
     git("init", "-q")
@@ -193,7 +193,7 @@ def test_report_names_a_broken_results_file(project, capsys):
 
 # --- pybullet's banner, CITATION.cff --------------------------------------------------------------
 def test_importing_the_simulation_prints_nothing():
-    r = subprocess.run([sys.executable, "-c", "import adapgrasp_lite.sim, adapgrasp_lite.arm, adapgrasp_lite.clutter"],
+    r = subprocess.run([sys.executable, "-c", "import adapgrasp_lite.sim.physics, adapgrasp_lite.experiments.arm, adapgrasp_lite.experiments.clutter"],
                        capture_output=True, text=True, timeout=120)
     assert r.returncode == 0, r.stderr
     assert "pybullet build time" not in r.stdout + r.stderr

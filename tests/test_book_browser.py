@@ -348,7 +348,7 @@ def test_page_reads_as_a_reader_sees_it(page, server, profile_dir):
         problems.append("a chapter with figures shows none")
     if page == REPORT_PAGE:
         profile = os.environ.get("PROFILE", "book")
-        from adapgrasp_lite import reproduce
+        from adapgrasp_lite.experiments import reproduce
 
         report = json.loads((reproduce.results_dir(profile) / "report.json").read_text())
         problems += report_problems(p, report)

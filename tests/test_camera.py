@@ -5,7 +5,8 @@ import numpy as np
 import pybullet as p
 import pytest
 
-from adapgrasp_lite import camera, sim
+from adapgrasp_lite.core import camera
+from adapgrasp_lite.sim import physics as sim
 
 W, H, FOV = 640, 480, 45.0
 

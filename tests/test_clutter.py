@@ -6,9 +6,10 @@ import types
 import numpy as np
 import pytest
 
-from adapgrasp_lite import camera, clutter
-from adapgrasp_lite import grasp as G
-from adapgrasp_lite.safety import GRASP, ArucoGate, SafetyStrategy
+from adapgrasp_lite.core import camera
+from adapgrasp_lite.experiments import clutter
+from adapgrasp_lite.core import grasp as G
+from adapgrasp_lite.policy.safety import GRASP, ArucoGate, SafetyStrategy
 
 CFG = clutter.WorldConfig()
 

@@ -8,7 +8,9 @@ import numpy as np
 import pytest
 import torch
 
-from adapgrasp_lite import cli, datasets, grasp
+from adapgrasp_lite import cli
+from adapgrasp_lite.data import datasets
+from adapgrasp_lite.core import grasp
 
 FIX = Path(__file__).resolve().parents[1] / "data" / "fixtures"
 TINY = FIX / "adapgrasp_tiny"

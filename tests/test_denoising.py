@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 import torch
 
-from adapgrasp_lite import denoising
-from adapgrasp_lite.model import AdapGraspNet, ModelConfig
+from adapgrasp_lite.models import denoising
+from adapgrasp_lite.models.adapgrasp import AdapGraspNet, ModelConfig
 
 
 def targets(counts, seed=0):

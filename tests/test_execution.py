@@ -2,8 +2,8 @@
 import numpy as np
 import pytest
 
-from adapgrasp_lite import execution as E
-from adapgrasp_lite import grasp as G
+from adapgrasp_lite.policy import execution as E
+from adapgrasp_lite.core import grasp as G
 
 FX, FY, CX, CY = 600.0, 500.0, 320.0, 240.0
 K = np.array([[FX, 0, CX], [0, FY, CY], [0, 0, 1.0]])

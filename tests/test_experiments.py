@@ -5,10 +5,10 @@ import json
 import numpy as np
 import pytest
 
-from adapgrasp_lite import execution as E
-from adapgrasp_lite import experiments as X
-from adapgrasp_lite import sim
-from adapgrasp_lite.synth import catalogue as C
+from adapgrasp_lite.policy import execution as E
+from adapgrasp_lite.experiments import adapgrasp_sim as X
+from adapgrasp_lite.sim import physics as sim
+from adapgrasp_lite.core import catalogue as C
 
 
 def ns(**kw):
@@ -19,9 +19,9 @@ def ns(**kw):
 
 def test_dispatch_table_and_bad_arguments(capsys):
     assert set(X.EXPERIMENTS) == {"table4", "table5", "fig5", "fig6", "safety-table1", "safety-table2"}
-    assert X.EXPERIMENTS["safety-table1"] == "clutter:table1_main"
-    assert X.EXPERIMENTS["safety-table2"] == "clutter:table2_main"
-    from adapgrasp_lite import clutter
+    assert X.EXPERIMENTS["safety-table1"] == "experiments.clutter:table1_main"
+    assert X.EXPERIMENTS["safety-table2"] == "experiments.clutter:table2_main"
+    from adapgrasp_lite.experiments import clutter
     assert callable(clutter.table1_main) and callable(clutter.table2_main)
     assert X.main(ns(experiment="table9")) == 2
     assert "unknown experiment 'table9'" in capsys.readouterr().err

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 import shapely
 
-from adapgrasp_lite import geometry, grasp
+from adapgrasp_lite.core import geometry, grasp
 
 
 def shapely_iou(a, b):

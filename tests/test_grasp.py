@@ -1,8 +1,8 @@
-"""Tests of the grasp representation (adapgrasp_lite.grasp) against hand-computed cases and invariants."""
+"""Tests of the grasp representation (adapgrasp_lite.core.grasp) against hand-computed cases and invariants."""
 import numpy as np
 import pytest
 
-from adapgrasp_lite import grasp as G
+from adapgrasp_lite.core import grasp as G
 
 PI = np.pi
 

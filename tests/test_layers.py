@@ -2,8 +2,8 @@
 layer or those below (function-level imports included), and no two modules import each other,
 directly or round a longer loop.
 
-LAYERS is the map CONTRIBUTING.md describes; a new module must be added to it, in the lowest
-layer whose modules it needs. The graph is read from the source with `ast` (every
+The layers are the package's folders (LAYERS, lowest first, as CONTRIBUTING.md describes); a new
+module goes into the lowest layer whose modules it needs. The graph is read from the source with `ast` (every
 `from . import x` / `from .x import y` / `from adapgrasp_lite.x import y`, wherever it appears).
 """
 from __future__ import annotations
@@ -17,25 +17,15 @@ import pytest
 from conftest import ROOT
 
 PKG = ROOT / "src" / "adapgrasp_lite"
-# lowest first
-LAYERS = [
-    ("util", {"fileio", "errors", "plotting", "project"}),
-    ("core", {"grasp", "geometry", "camera", "metrics", "profiles", "synth.catalogue"}),
-    ("policy", {"execution", "safety"}),
-    ("sim", {"bullet", "sim"}),
-    ("data", {"datasets", "synth", "synth.scene", "synth.annotate", "synth.generator", "synth.stats",
-              "synth.validate"}),
-    # a model, its losses and matching, the recipe its config carries (schedule keys), the registry of
-    # models by name and the checkpoint format that rebuilds them
-    ("models", {"matching", "losses", "denoising", "model", "model.adapgrasp", "model.backbone", "model.config",
-                "model.deformable_attention", "model.heads", "model.layers", "model.transformer", "baselines",
-                "baselines.detector", "baselines.maps", "baselines.nets", "schedule", "registry", "checkpoint"}),
-    ("training", {"evaluate", "train", "results", "artifacts"}),
-    ("experiments", {"experiments", "clutter", "arm", "reproduce"}),
-    ("book", {"book", "book.tables", "book.report", "notebooks"}),
-    ("cli", {"cli"}),
-]
-LAYER_OF = {m: i for i, (_, mods) in enumerate(LAYERS) for m in mods}
+# The layers, lowest first: each is a folder of the package (cli is the one top-level module).
+LAYERS = ["util", "core", "policy", "sim", "data", "models", "training", "experiments", "book", "cli"]
+
+
+def layer(module: str) -> int:
+    """The layer of a dotted module name below adapgrasp_lite: its folder."""
+    return LAYERS.index(module.split(".")[0])
+
+
 
 
 def modules() -> dict[str, Path]:
@@ -121,8 +111,9 @@ def test_cycle_finder_finds_a_loop():
 
 def test_the_import_graph_is_read_from_the_source():
     g = graph()
-    assert "checkpoint" in g["train"] and "registry" in g["checkpoint"]  # module-level imports
-    assert "synth" in g["artifacts"]                                       # a function-level import
+    assert "models.checkpoint" in g["training.train"]                  # module-level imports
+    assert "models.registry" in g["models.checkpoint"]
+    assert "data.synth" in g["training.artifacts"]                    # a function-level import
 
 
 def test_no_import_cycle():
@@ -130,16 +121,14 @@ def test_no_import_cycle():
     assert not found, f"import cycles: {found}"
 
 
-def test_every_module_has_a_layer():
-    missing = sorted(set(graph()) - set(LAYER_OF))
-    assert not missing, f"modules in no layer of tests/test_layers.py (and CONTRIBUTING.md): {missing}"
+def test_every_module_is_in_a_layer():
+    stray = sorted(m for m in graph() if m.split(".")[0] not in LAYERS)
+    assert not stray, f"modules outside the layer folders {LAYERS}: {stray}"
 
 
-@pytest.mark.parametrize("module", sorted(LAYER_OF))
+@pytest.mark.parametrize("module", sorted(m for m in modules() if m))
 def test_imports_go_down_only(module):
     g = graph()
-    if module not in g:
-        pytest.fail(f"{module} is in LAYERS but not in the package")
-    up = sorted(t for t in g[module] if LAYER_OF.get(t, -1) > LAYER_OF[module])
-    assert not up, (f"{module} ({LAYERS[LAYER_OF[module]][0]}) imports from higher layers: "
-                    + ", ".join(f"{t} ({LAYERS[LAYER_OF[t]][0]})" for t in up))
+    up = sorted(t for t in g[module] if layer(t) > layer(module))
+    assert not up, (f"{module} ({LAYERS[layer(module)]}) imports from higher layers: "
+                    + ", ".join(f"{t} ({LAYERS[layer(t)]})" for t in up))

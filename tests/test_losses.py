@@ -5,9 +5,15 @@ import numpy as np
 import pytest
 import torch
 
-from adapgrasp_lite import grasp
-from adapgrasp_lite.losses import SetCriterion, angle_loss, image_terms, naive_angle_loss, sigmoid_focal_loss
-from adapgrasp_lite.model import ModelConfig
+from adapgrasp_lite.core import grasp
+from adapgrasp_lite.models.losses import (
+    SetCriterion,
+    angle_loss,
+    image_terms,
+    naive_angle_loss,
+    sigmoid_focal_loss,
+)
+from adapgrasp_lite.models.adapgrasp import ModelConfig
 
 
 def test_focal_loss_by_hand():

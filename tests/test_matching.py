@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import torch
 
-from adapgrasp_lite.matching import HungarianMatcher, cost_matrix, periodic_distance, rotated_nms
+from adapgrasp_lite.models.matching import HungarianMatcher, cost_matrix, periodic_distance, rotated_nms
 
 W = dict(cls=3.0, box=5.0, fgw=10.0, gaw=5.0, angle=3.0)
 

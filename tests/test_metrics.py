@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from adapgrasp_lite import metrics
+from adapgrasp_lite.core import metrics
 
 D = np.radians
 

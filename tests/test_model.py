@@ -5,10 +5,10 @@ import numpy as np
 import pytest
 import torch
 
-from adapgrasp_lite import geometry, metrics
-from adapgrasp_lite.model import PRESETS, AdapGraspNet, ModelConfig, normalize_targets
-from adapgrasp_lite.model.deformable_attention import MSDeformAttn, ms_deform_attn_core
-from adapgrasp_lite.model.layers import refine, sine_embed
+from adapgrasp_lite.core import geometry, metrics
+from adapgrasp_lite.models.adapgrasp import PRESETS, AdapGraspNet, ModelConfig, normalize_targets
+from adapgrasp_lite.models.adapgrasp.deformable_attention import MSDeformAttn, ms_deform_attn_core
+from adapgrasp_lite.models.adapgrasp.layers import refine, sine_embed
 
 
 @pytest.fixture(autouse=True)

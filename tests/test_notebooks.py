@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from adapgrasp_lite import notebooks
+from adapgrasp_lite.book import notebooks
 from conftest import ROOT
 
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))

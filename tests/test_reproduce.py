@@ -1,4 +1,4 @@
-"""`adapgrasp reproduce` (`adapgrasp_lite.reproduce`): tables, seeds, provenance, reuse of checkpoints.
+"""`adapgrasp reproduce` (`adapgrasp_lite.experiments.reproduce`): tables, seeds, provenance, reuse of checkpoints.
 
 The real baselines train for one epoch on a tiny dataset; AdapGraspNet is replaced by the test
 detector of `tiny_detector` (the same contract) so that the file runs in seconds. The expected
@@ -14,7 +14,9 @@ import pytest
 import torch
 
 import tiny_detector
-from adapgrasp_lite import artifacts, checkpoint, registry, reproduce, results, train
+from adapgrasp_lite.training import artifacts, results, train
+from adapgrasp_lite.models import checkpoint, registry
+from adapgrasp_lite.experiments import reproduce
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -138,7 +140,7 @@ def test_cli_errors_are_one_line(argv, msg, capsys):
 
 
 def test_missing_snapshot_is_a_clear_error(home, monkeypatch):
-    from adapgrasp_lite import profiles
+    from adapgrasp_lite.core import profiles
 
     monkeypatch.setitem(profiles.PROFILES, "smoke", profiles.Profile("smoke", images=24, epochs=2, sim_trials=1))
     reproduce.run("table3", "smoke", seeds=1, progress=False)
@@ -162,7 +164,8 @@ def test_table2_keeps_the_precision_recall_curve(home):
 
 def test_sim_experiments_are_reachable_from_reproduce(monkeypatch):
     """`adapgrasp reproduce table5 --profile smoke` hands over to `adapgrasp sim table5` unchanged."""
-    from adapgrasp_lite import cli, experiments
+    from adapgrasp_lite import cli
+    from adapgrasp_lite.experiments import adapgrasp_sim as experiments
 
     calls = []
     monkeypatch.setattr(experiments, "main", lambda a: calls.append((a.experiment, a.profile, a.model)) or 0)

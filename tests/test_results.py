@@ -117,7 +117,8 @@ def test_results_name_no_folder_of_the_machine(rel):
                          or ["results/book/table1.json"])
 def test_results_cite_the_exact_checkpoints(rel):
     """provenance.checkpoints holds the SHA-256 of every checkpoint the file names, and it matches the file."""
-    from adapgrasp_lite import fileio, results
+    from adapgrasp_lite.util import fileio
+    from adapgrasp_lite.training import results
 
     f = ROOT / rel
     if not f.exists():

@@ -3,8 +3,8 @@ import cv2
 import numpy as np
 import pytest
 
-from adapgrasp_lite import safety
-from adapgrasp_lite.safety import GRASP, STOP, SafetyConfig, SafetyStrategy, order_candidates
+from adapgrasp_lite.policy import safety
+from adapgrasp_lite.policy.safety import GRASP, STOP, SafetyConfig, SafetyStrategy, order_candidates
 
 
 def cands(rows):

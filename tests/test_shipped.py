@@ -13,7 +13,9 @@ import pytest
 import torch
 
 import tiny_detector
-from adapgrasp_lite import artifacts, checkpoint, profiles, registry, train
+from adapgrasp_lite.training import artifacts, train
+from adapgrasp_lite.models import checkpoint, registry
+from adapgrasp_lite.core import profiles
 
 from conftest import ROOT
 

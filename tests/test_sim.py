@@ -3,9 +3,11 @@ validation of the annotations in small form (the chapter runs the full one)."""
 import numpy as np
 import pytest
 
-from adapgrasp_lite import camera, sim
-from adapgrasp_lite.synth import annotate, catalogue, scene
-from adapgrasp_lite.synth import validate as V
+from adapgrasp_lite.core import camera
+from adapgrasp_lite.sim import physics as sim
+from adapgrasp_lite.data.synth import annotate, scene
+from adapgrasp_lite.core import catalogue
+from adapgrasp_lite.data.synth import validate as V
 
 
 def _cid(name):

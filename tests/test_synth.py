@@ -6,11 +6,13 @@ import os
 import numpy as np
 import pytest
 
-from adapgrasp_lite import grasp as G, sim
-from adapgrasp_lite import datasets
-from adapgrasp_lite.synth import annotate, catalogue, generator, scene
-from adapgrasp_lite.synth.stats import stats as dataset_stats
-from adapgrasp_lite.synth import CATALOGUE, CATEGORY_NAMES, SEEN_IDS, UNSEEN_IDS
+from adapgrasp_lite.core import grasp as G
+from adapgrasp_lite.sim import physics as sim
+from adapgrasp_lite.data import datasets
+from adapgrasp_lite.data.synth import annotate, generator, scene
+from adapgrasp_lite.core import catalogue
+from adapgrasp_lite.data.synth.stats import stats as dataset_stats
+from adapgrasp_lite.data.synth import CATALOGUE, CATEGORY_NAMES, SEEN_IDS, UNSEEN_IDS
 
 SHAPES = {"box": 3, "cyl": 2, "cylz": 2, "sphere": 1, "capsule": 2}
 

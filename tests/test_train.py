@@ -1,4 +1,4 @@
-"""Training loop, checkpoints, evaluation and prediction commands (`adapgrasp_lite.train`, `.evaluate`).
+"""Training loop, checkpoints, evaluation and prediction commands (`adapgrasp_lite.training.train`, `.evaluate`).
 
 Most tests train `tiny_detector.TinyDetector` (the detector contract in a few thousand weights)
 on a tiny dataset written in the official layout, so they run in seconds; the last ones train
@@ -18,7 +18,9 @@ import pytest
 import torch
 
 import tiny_detector
-from adapgrasp_lite import checkpoint, cli, evaluate, registry, schedule, train
+from adapgrasp_lite.models import checkpoint, registry, schedule
+from adapgrasp_lite import cli
+from adapgrasp_lite.training import evaluate, train
 
 
 @pytest.fixture
@@ -64,7 +66,7 @@ def test_baseline_schedule_reads_its_config():
 # --- flips and target edits -------------------------------------------------------------------
 
 def test_training_flips_mirror_images_and_grasps_per_epoch(tiny):
-    from adapgrasp_lite import datasets
+    from adapgrasp_lite.data import datasets
 
     plain = datasets.AdapGraspDataset(tiny, "train", input_size=(32, 48))
     ds = train.TrainTargets(train._dataset(tiny, "train", (32, 48), hflip=True, seed=0))
@@ -336,7 +338,7 @@ def _ddp_script(data, out, weights_dir) -> str:
         "import sys, torch",
         f"sys.path.insert(0, {tests!r})",
         "import tiny_detector",
-        "from adapgrasp_lite import registry, train",
+        "from adapgrasp_lite.models import registry; from adapgrasp_lite.training import train",
         "built = []",
         "registry.DETECTORS['tiny'] = lambda cfg: built.append(tiny_detector.build(cfg)) or built[-1]",
         f"train.train('tiny', {str(data)!r}, {str(out)!r}, epochs=2, seed=0, progress=False)",
@@ -351,7 +353,7 @@ def _ddp_script(data, out, weights_dir) -> str:
 
 def _tiny_adapgrasp_config(tmp_path) -> Path:
     """A few-thousand-weight AdapGraspNet config (the cpu preset, shrunk) as a JSON file."""
-    from adapgrasp_lite import model
+    from adapgrasp_lite.models import adapgrasp as model
 
     cfg = model.ModelConfig.preset("cpu", input_size=(32, 48), backbone_widths=(8, 8, 16, 16), hidden_dim=16,
                                    nheads=2, enc_layers=1, dec_layers=2, dim_feedforward=32, num_queries=8,

@@ -1,4 +1,4 @@
-"""A test-only detector that satisfies the detector contract of `adapgrasp_lite.train`.
+"""A test-only detector that satisfies the detector contract of `adapgrasp_lite.training.train`.
 
 It is small (a few thousand weights), has a `backbone.` part (two lr groups), BatchNorm buffers,
 and draws random numbers inside `loss` (as the grasp noise queries do), so that the resume and
@@ -10,7 +10,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from adapgrasp_lite import grasp
+from adapgrasp_lite.core import grasp
 
 
 class TinyDetector(nn.Module):

@@ -29,17 +29,17 @@ def build_parser() -> argparse.ArgumentParser:
     data = sub.add_parser("data", help="dataset tools").add_subparsers(dest="data_command", required=True)
     c = data.add_parser("check", help="scan an AdapGraspDataset-layout folder and list every problem")
     c.add_argument("path")
-    c.set_defaults(func=_call("datasets:check_main"))
+    c.set_defaults(func=_call("data.datasets:check_main"))
     g = data.add_parser("generate", help="generate the simulated AdapGrasp-Sim dataset")
     g.add_argument("--out", required=True)
     g.add_argument("--images", type=int, default=3000)
     g.add_argument("--seed", type=int, default=0)
     g.add_argument("--workers", type=int, default=None)
-    g.set_defaults(func=_call("synth:generate_main"))
+    g.set_defaults(func=_call("data.synth:generate_main"))
     s = data.add_parser("stats", help="counts and distributions of a dataset")
     s.add_argument("path")
     s.add_argument("--plot", default=None, help="write the distribution figure to this PNG")
-    s.set_defaults(func=_call("synth:stats_main"))
+    s.set_defaults(func=_call("data.synth:stats_main"))
 
     # --- model --------------------------------------------------------------
     t = sub.add_parser("train", help="train AdapGraspNet or a baseline")
@@ -54,20 +54,20 @@ def build_parser() -> argparse.ArgumentParser:
     t.add_argument("--force", action="store_true", help="clear a run folder that holds another run and train anew")
     t.add_argument("--no-dn", action="store_true", help="disable grasp noise queries (ablation)")
     t.add_argument("--no-fgw-gaw", action="store_true", help="train on rectangles only (uniform GAW, FGW = w)")
-    t.set_defaults(func=_call("train:main"))
+    t.set_defaults(func=_call("training.train:main"))
     e = sub.add_parser("evaluate", help="GP, recall, FW-MAE, FW-MRE, top-1 of a checkpoint")
     e.add_argument("checkpoint")
     e.add_argument("--data", required=True)
     e.add_argument("--split", default="test")
     e.add_argument("--out", default=None, help="JSON file for the metrics")
-    e.set_defaults(func=_call("evaluate:evaluate_main"))
+    e.set_defaults(func=_call("training.evaluate:evaluate_main"))
     pr = sub.add_parser("predict", help="grasps for one image")
     pr.add_argument("checkpoint")
     pr.add_argument("image")
     pr.add_argument("--out", default=None)
     pr.add_argument("--draw", default=None)
     pr.add_argument("--threshold", type=float, default=0.5)
-    pr.set_defaults(func=_call("evaluate:predict_main"))
+    pr.set_defaults(func=_call("training.evaluate:predict_main"))
 
     # --- reproduction -------------------------------------------------------
     r = sub.add_parser("reproduce", help="reproduce the papers' tables")
@@ -75,7 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
                    "table4 | table5 | fig5 | fig6 | safety-table1 | safety-table2")
     r.add_argument("--profile", default="book")
     r.add_argument("--seeds", type=int, default=1)
-    r.set_defaults(func=_call("reproduce:main"))
+    r.set_defaults(func=_call("experiments.reproduce:main"))
     sm = sub.add_parser("sim", help="simulated robot experiments")
     sm.add_argument("experiment", help="table4 | table5 | fig5 | fig6 | safety-table1 | safety-table2")
     sm.add_argument("--model", default=None, help="checkpoint (default: the profile's trained model), "
@@ -84,7 +84,7 @@ def build_parser() -> argparse.ArgumentParser:
     sm.add_argument("--profile", default="book")
     sm.add_argument("--trials", type=int, default=None)
     sm.add_argument("--workers", type=int, default=2)
-    sm.set_defaults(func=_call("experiments:main"))
+    sm.set_defaults(func=_call("experiments.adapgrasp_sim:main"))
 
     # --- book ---------------------------------------------------------------
     pp = sub.add_parser("prepare", help="generate the profile's dataset and make every checkpoint the chapters use ready "
@@ -95,12 +95,12 @@ def build_parser() -> argparse.ArgumentParser:
                     "then slim them for committing; without it a shipped profile's checkpoints are only verified")
     pp.add_argument("--only", nargs="*", default=None, help="run names (adapgrasp, adapgrasp_nodn, "
                     "adapgrasp-nofgwgaw, ggcnn, grcnn, tfgrasp)")
-    pp.set_defaults(func=_call("artifacts:prepare_main"))
+    pp.set_defaults(func=_call("training.artifacts:prepare_main"))
     nb = sub.add_parser("notebooks", help="execute every notebook with papermill into a build folder")
     nb.add_argument("--profile", default="book")
     nb.add_argument("--out", default="build/notebooks")
     nb.add_argument("--only", nargs="*", default=None, help="notebook name stems to run")
-    nb.set_defaults(func=_call("notebooks:main"))
+    nb.set_defaults(func=_call("book.notebooks:main"))
     rp = sub.add_parser("report", help="the reproduction report: every paper number beside ours and a verdict "
                         "per claim, from the profile's results files, as report.json and report.csv")
     rp.add_argument("--profile", default="book")
@@ -126,7 +126,7 @@ def _safe_streams() -> None:
 
 def main(argv=None) -> int:
     """Parse `argv` and run the command; any failure is one line (`errors.fail`), never a traceback."""
-    from . import errors
+    from adapgrasp_lite.util import errors
 
     args = build_parser().parse_args(argv)
     _safe_streams()

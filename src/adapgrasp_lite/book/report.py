@@ -22,7 +22,9 @@ import json
 import math
 from pathlib import Path
 
-from .. import artifacts, clutter, experiments, fileio, reproduce, results
+from adapgrasp_lite.training import artifacts, results
+from adapgrasp_lite.experiments import clutter, adapgrasp_sim as experiments, reproduce
+from adapgrasp_lite.util import fileio
 
 SUPPORTED, NOT_SUPPORTED, NOT_COMPARABLE = "supported", "not supported", "not comparable"
 VERDICTS = (SUPPORTED, NOT_SUPPORTED, NOT_COMPARABLE)

@@ -13,7 +13,7 @@ toolchain already uses, does the conversion with its GFM table rule.
 """
 from __future__ import annotations
 
-from .. import results
+from adapgrasp_lite.training import results
 
 TABLE_CLASS = "table adapgrasp-table"  # the theme's table style
 

@@ -1,0 +1,229 @@
+"""Grasp detection metrics: the rectangle metric, top-1 accuracy, GP with recall, FW-MAE / FW-MRE.
+
+The official AdapGrasp code ships no evaluation; these definitions are ours (DESIGN.md):
+
+- rectangle metric: a predicted grasp is correct against a ground-truth grasp when the IoU
+  of their initial rectangles (w x h) is > 0.25 and their angle difference modulo 180 deg is
+  < 30 deg;
+- top-1 accuracy (Cornell style): the share of images whose highest-scoring prediction is
+  correct against some ground-truth grasp (no score threshold);
+- GP, grasp precision: the share of kept predictions (score >= threshold) that are correct
+  against some ground truth g with |GAW_pred - GAW_g| <= 0.125 (the same affordance level);
+  grasp recall: the share of ground-truth grasps that such a correct kept prediction covers;
+- FW-MAE / FW-MRE: over the GP-correct predictions, each paired with the ground truth of
+  highest IoU among those it is GP-correct against, mean |FGW_pred - FGW_g| (pixels) and mean
+  |FGW_pred - FGW_g| / FGW_g.
+
+Units: gp, recall, top1 and fw_mre are fractions in [0, 1] (the book multiplies by 100 to
+print percent); fw_mae is in pixels of the original image. A ratio with nothing to count is
+nan: gp with no kept prediction, recall with no ground truth, fw_* with no GP-correct
+prediction, top1 with no image.
+
+A ground-truth GAW of nan (Cornell, Jacquard: no affordance labels) has no level to compare
+with, so the GAW condition is waived for it and GP becomes the precision of the rectangle
+metric. A predicted GAW of nan never satisfies the condition against a labelled ground truth.
+Category labels are not used: a grasp is judged by its geometry, as in the Cornell metric.
+A degenerate predicted rectangle (w or h <= 0, or not finite) is counted as a wrong
+prediction; a degenerate ground-truth rectangle is an error (ValueError naming image and row).
+
+`predictions` is a list with one dict per image, `{"grasps": (K, 7), "scores": (K,)}` (a
+`labels` entry is allowed and ignored); `ground_truths` is a list of (M, 7) arrays, the same
+length. Grasp columns as in `adapgrasp_lite.core.grasp`.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from adapgrasp_lite.core import geometry, grasp
+
+IOU_THRESHOLD = 0.25
+ANGLE_THRESHOLD = np.radians(30.0)
+GAW_TOLERANCE = 0.125
+_GAW_EPS = 1e-9  # levels are 0.25 apart; absorbs round-off in |0.375 - 0.25| style differences
+
+
+def rectangle_correct(pred, gt) -> np.ndarray:
+    """Rectangle metric for all pairs: pred (N, >=5), gt (M, >=5) -> bool (N, M).
+
+    True where IoU > 0.25 and the angle difference modulo pi is < 30 degrees.
+    """
+    p, g = geometry.as_boxes(pred, "pred"), geometry.as_boxes(gt, "gt")
+    iou = geometry.rotated_iou(p, g)
+    dang = grasp.angle_diff(p[:, 4][:, None], g[:, 4][None, :])
+    return (iou > IOU_THRESHOLD) & (dang < ANGLE_THRESHOLD)
+
+
+def _check(predictions, ground_truths):
+    """Validate the inputs; returns lists of (grasps (K,7), scores (K,)) and gts (M,7)."""
+    if len(predictions) != len(ground_truths):
+        raise ValueError(f"{len(predictions)} predictions for {len(ground_truths)} ground truths: "
+                         "need one entry per image in each")
+    preds, gts = [], []
+    for i, (p, g) in enumerate(zip(predictions, ground_truths)):
+        try:
+            pg = grasp.as_grasps(p["grasps"]) if len(p["grasps"]) else grasp.empty()
+            ps = np.asarray(p["scores"], dtype=np.float64).reshape(-1)
+        except (KeyError, TypeError, ValueError) as e:
+            raise ValueError(f"predictions[{i}]: need a dict with 'grasps' (K, 7) and 'scores' (K,): {e}") from None
+        if len(ps) != len(pg):
+            raise ValueError(f"predictions[{i}]: {len(pg)} grasps but {len(ps)} scores")
+        try:
+            gg = grasp.as_grasps(g) if len(g) else grasp.empty()
+        except ValueError as e:
+            raise ValueError(f"ground_truths[{i}]: {e}") from None
+        geometry.as_boxes(gg, f"ground_truths[{i}]")  # raises naming the image and row
+        preds.append((pg, ps))
+        gts.append(gg)
+    return preds, gts
+
+
+def _proper(pg: np.ndarray) -> np.ndarray:
+    """(K, 7) -> bool (K,): rows that are proper rectangles (finite, w > 0, h > 0)."""
+    r = pg[:, :5]
+    return np.isfinite(r).all(axis=1) & (r[:, 2] > 0) & (r[:, 3] > 0)
+
+
+def _prediction_iou(pg: np.ndarray, gg: np.ndarray) -> np.ndarray:
+    """IoU (K, M) of predictions with ground truth; a degenerate prediction (a detector can emit
+    w = 0 or NaN) overlaps nothing, so it is simply never correct instead of stopping the run."""
+    ok = _proper(pg)
+    iou = np.zeros((len(pg), len(gg)))
+    iou[ok] = geometry.rotated_iou(pg[ok], gg)
+    return iou
+
+
+def _match_image(pg: np.ndarray, gg: np.ndarray):
+    """GP matching of one image's predictions (K, 7) against its ground truth (M, 7).
+
+    Returns correct (K,) bool (GP-correct against some gt), best (K,) int (the gt of highest
+    IoU among those, -1 if none) and ok (K, M) bool (the GP condition per pair).
+    """
+    K, M = len(pg), len(gg)
+    if K == 0 or M == 0:
+        return np.zeros(K, bool), np.full(K, -1), np.zeros((K, M), bool)
+    iou = _prediction_iou(pg, gg)
+    dang = grasp.angle_diff(pg[:, grasp.THETA][:, None], gg[:, grasp.THETA][None, :])
+    gaw_p, gaw_g = pg[:, grasp.GAW][:, None], gg[:, grasp.GAW][None, :]
+    same_level = (np.abs(gaw_p - gaw_g) <= GAW_TOLERANCE + _GAW_EPS) | np.isnan(gaw_g)
+    ok = (iou > IOU_THRESHOLD) & (dang < ANGLE_THRESHOLD) & same_level
+    correct = ok.any(axis=1)
+    best = np.where(correct, np.argmax(np.where(ok, iou, -1.0), axis=1), -1)
+    return correct, best, ok
+
+
+def top1_accuracy(predictions, ground_truths) -> float:
+    """Share of images whose highest-scoring prediction is rectangle-correct against some gt.
+
+    An image without predictions or without ground truth counts as a miss; nan for no images.
+    """
+    preds, gts = _check(predictions, ground_truths)
+    if not preds:
+        return float("nan")
+    hits = 0
+    for (pg, ps), gg in zip(preds, gts):
+        if len(pg) and len(gg):
+            top = pg[int(np.argmax(ps))][None]
+            dang = grasp.angle_diff(top[:, grasp.THETA][:, None], gg[:, grasp.THETA][None, :])
+            hits += bool(((_prediction_iou(top, gg) > IOU_THRESHOLD) & (dang < ANGLE_THRESHOLD)).any())
+    return hits / len(preds)
+
+
+def _ratio(num, den) -> float:
+    return float(num) / float(den) if den else float("nan")
+
+
+def evaluate(predictions, ground_truths, threshold: float = 0.5) -> dict:
+    """GP, recall, FW-MAE, FW-MRE and top-1 over a set of images.
+
+    Returns a dict with gp, recall, fw_mae (px), fw_mre, top1 (fractions, see the module
+    docstring; nan where undefined) and the counts n_images, n_pred (all predictions),
+    n_kept (score >= threshold), n_correct (GP-correct kept predictions), n_gt.
+    """
+    preds, gts = _check(predictions, ground_truths)
+    n_pred = n_kept = n_correct = n_gt = n_covered = 0
+    abs_err, rel_err = [], []
+    for (pg, ps), gg in zip(preds, gts):
+        keep = ps >= threshold
+        pk = pg[keep]
+        correct, best, ok = _match_image(pk, gg)
+        n_pred += len(pg)
+        n_kept += len(pk)
+        n_correct += int(correct.sum())
+        n_gt += len(gg)
+        n_covered += int(ok.any(axis=0).sum())
+        if correct.any():
+            fp = pk[correct, grasp.FGW]
+            fg = gg[best[correct], grasp.FGW]
+            abs_err.append(np.abs(fp - fg))
+            rel_err.append(np.abs(fp - fg) / fg)
+    abs_err = np.concatenate(abs_err) if abs_err else np.zeros(0)
+    rel_err = np.concatenate(rel_err) if rel_err else np.zeros(0)
+    return {
+        "gp": _ratio(n_correct, n_kept),
+        "recall": _ratio(n_covered, n_gt),
+        "fw_mae": float(abs_err.mean()) if len(abs_err) else float("nan"),
+        "fw_mre": float(rel_err.mean()) if len(rel_err) else float("nan"),
+        "top1": top1_accuracy(predictions, ground_truths),
+        "n_images": len(preds),
+        "n_pred": n_pred,
+        "n_kept": n_kept,
+        "n_correct": n_correct,
+        "n_gt": n_gt,
+    }
+
+
+def _count_at_least(values: np.ndarray, t: np.ndarray) -> np.ndarray:
+    """How many of `values` (V,) are >= each threshold of t (T,) -> (T,) int."""
+    v = np.sort(values)
+    return len(v) - np.searchsorted(v, t, side="left")
+
+
+def pr_curve(predictions, ground_truths, thresholds=None) -> dict:
+    """GP (precision) and grasp recall as the score threshold varies.
+
+    thresholds: 1-D array; by default every distinct prediction score, highest first.
+    Returns dict(thresholds (T,), precision (T,), recall (T,)) as float arrays; precision is
+    nan at a threshold that keeps no prediction, recall nan if there is no ground truth.
+
+    Whether a prediction is GP-correct does not depend on the threshold, so each image is
+    matched once and the curve is read off the scores.
+    """
+    preds, gts = _check(predictions, ground_truths)
+    scores, correct, cover = [], [], []
+    n_gt = 0
+    for (pg, ps), gg in zip(preds, gts):
+        c, _, ok = _match_image(pg, gg)
+        scores.append(ps)
+        correct.append(c)
+        # A gt is covered at threshold t iff its best-scoring GP-correct prediction has score >= t.
+        cover.append(np.where(ok, ps[:, None], -np.inf).max(axis=0) if len(pg) else np.full(len(gg), -np.inf))
+        n_gt += len(gg)
+    scores = np.concatenate(scores) if scores else np.zeros(0)
+    correct = np.concatenate(correct) if correct else np.zeros(0, bool)
+    cover = np.concatenate(cover) if cover else np.zeros(0)
+    if thresholds is None:
+        thresholds = np.unique(scores)[::-1]
+    t = np.asarray(thresholds, dtype=np.float64).reshape(-1)
+    n_kept = _count_at_least(scores, t)
+    n_ok = _count_at_least(scores[correct], t)
+    precision = np.where(n_kept > 0, n_ok / np.maximum(n_kept, 1), np.nan)
+    recall = _count_at_least(cover, t) / n_gt if n_gt else np.full(len(t), np.nan)
+    return {"thresholds": t, "precision": precision.astype(np.float64), "recall": np.asarray(recall, np.float64)}
+
+
+def precision_at_recall(curve: dict, recall: float = 0.5) -> float:
+    """GP at the highest threshold of a `pr_curve` whose recall reaches `recall` (a fraction).
+
+    curve: dict(thresholds (T,), precision (T,), recall (T,)) as `pr_curve` returns it (lists are
+    accepted). Comparing detectors at one recall removes what a common score threshold hides: a
+    model that scores low keeps few, easy predictions at 0.5. Returns nan when no threshold of the
+    curve reaches `recall`.
+    """
+    t = np.asarray(curve["thresholds"], dtype=np.float64)
+    p = np.asarray([np.nan if v is None else v for v in curve["precision"]], dtype=np.float64)
+    r = np.asarray([np.nan if v is None else v for v in curve["recall"]], dtype=np.float64)
+    ok = np.flatnonzero(r >= recall)  # nan compares False
+    if len(ok) == 0:
+        return float("nan")
+    i = ok[np.argmax(t[ok])]
+    return float(p[i])

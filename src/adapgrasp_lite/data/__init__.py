@@ -1,0 +1,1 @@
+"""Datasets: the official formats, the torch Dataset, and the AdapGrasp-Sim generator (synth)."""

@@ -1,0 +1,98 @@
+"""The detectors this project trains, by name: their display names, how each is built from its
+config dict, and how a preset name or JSON file becomes that dict.
+
+    build_detector("adapgrasp", config)  # an nn.Module with .config, .loss(...), .predict(...)
+
+`DETECTORS` maps a name to its builder; tests add small detectors with monkeypatch.setitem.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from adapgrasp_lite.util import fileio
+from adapgrasp_lite.models.schedule import SCHEDULE_KEYS
+
+MODELS = ("adapgrasp", "ggcnn", "grcnn", "tfgrasp")
+# How tables, figures and pages name each model (the paper's names; -M: with FGW and GAW heads).
+DISPLAY = {"ggcnn": "GG-CNN-M", "grcnn": "GR-CNN-M", "tfgrasp": "TF-Grasp-M", "adapgrasp": "AdapGraspNet"}
+
+
+def _build_adapgrasp(config: dict):
+    """AdapGraspNet from its config dict; the schedule keys and "preset" a recipe dict may carry
+    (read by `schedule_for` / `resolve_config`) are not model fields and are left out."""
+    from adapgrasp_lite.models import adapgrasp as _model
+
+    cfg = {k: v for k, v in config.items() if k not in SCHEDULE_KEYS and k != "preset"}
+    return _model.AdapGraspNet(_model.ModelConfig.from_dict(cfg))
+
+
+def _build_baseline(name: str):
+    def build(config: dict):
+        from adapgrasp_lite.models import baselines
+
+        return baselines.build(name, config)
+
+    return build
+
+
+# name -> builder(config dict) -> detector. Tests add small detectors with monkeypatch.setitem.
+DETECTORS = {"adapgrasp": _build_adapgrasp, **{n: _build_baseline(n) for n in MODELS[1:]}}
+
+
+def build_detector(name: str, config: dict):
+    """The detector `name` built from its config dict (as stored in `detector.config`)."""
+    if name not in DETECTORS:
+        raise ValueError(f"unknown model {name!r}; choose one of {', '.join(DETECTORS)}")
+    return DETECTORS[name](dict(config))
+
+
+def resolve_config(model: str, config) -> tuple[str, dict]:
+    """(preset name, config dict) from a preset name, a dict, or a path to a JSON file.
+
+    For AdapGraspNet the presets are `model.PRESETS` ("cpu", "paper"); a baseline has one
+    default (`baselines.default_config(name)`), used for any preset name.
+    """
+    if isinstance(config, dict):
+        return str(config.get("preset", "custom")), dict(config)
+    config = str(config)
+    if config.endswith(".json"):
+        p = Path(config)
+        if not p.exists():
+            raise FileNotFoundError(f"config file {p} does not exist")
+        try:
+            d = json.loads(fileio.read_text(p))
+        except (OSError, UnicodeDecodeError) as e:
+            raise ValueError(f"config file {p} cannot be read ({e})") from None
+        except (json.JSONDecodeError, RecursionError) as e:
+            raise ValueError(f"config file {p} is not valid JSON: {e}") from None
+        if not isinstance(d, dict):
+            raise ValueError(f"config file {p} must hold a JSON object")
+        return str(d.get("preset", p.stem)), d
+    if model == "adapgrasp":
+        from adapgrasp_lite.models import adapgrasp as _model
+
+        if config not in _model.PRESETS:
+            raise ValueError(f"unknown AdapGraspNet preset {config!r}; choose one of {', '.join(_model.PRESETS)}")
+        return config, _model.ModelConfig.preset(config).to_dict()
+    if model in MODELS:
+        from adapgrasp_lite.models import baselines
+        from adapgrasp_lite.models import adapgrasp as _model
+
+        if config not in _model.PRESETS:  # a baseline has one size; a preset name other than these is a typo
+            raise ValueError(f"unknown preset {config!r} for {model} (field --config); choose one of "
+                             f"{', '.join(_model.PRESETS)} or a .json config file")
+        return config, dict(baselines.default_config(model))
+    # test detectors registered in DETECTORS carry their own default
+    return config, {}
+
+
+def with_dn(model: str, config: dict, dn: bool) -> dict:
+    """The config with grasp noise queries switched off when `dn` is False (AdapGraspNet only)."""
+    if dn:
+        return config
+    if model != "adapgrasp":
+        raise ValueError(f"--no-dn applies to AdapGraspNet only, not to {model!r}")
+    out = dict(config)
+    out["use_dn"] = False
+    return out

@@ -1,0 +1,1 @@
+"""Decisions on top of a detector: AdapGrasp's Algorithm 1 and the safety-optimized strategy."""

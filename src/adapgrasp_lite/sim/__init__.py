@@ -1,0 +1,1 @@
+"""PyBullet: the world, its renderer and the gripper's grasp trial."""

@@ -1,0 +1,1 @@
+"""Training, evaluation, results files and the shared run artifacts (datasets, checkpoints)."""

@@ -1,0 +1,284 @@
+"""Shared artifacts: the generated dataset and trained checkpoints of a profile, and provenance.
+
+Chapters and commands call `ensure_dataset(profile)` and `ensure_checkpoint(model, profile)`;
+the first caller builds, later callers reuse. Everything lives under the repository root
+(or $ADAPGRASP_HOME): `data/generated/<profile>/`, `runs/<profile>/<model><tag>/`.
+"""
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+
+from adapgrasp_lite.core import profiles
+# The project root and the code's commit live in `project` (the lowest layer); chapters and
+# commands reach them as `artifacts.home()` etc., as they reach every other shared artifact.
+from adapgrasp_lite.util.project import BUILD_OUTPUTS, git_commit, home, project_relative  # noqa: F401
+
+
+def dataset_dir(profile: str) -> Path:
+    profiles.get(profile)
+    return home() / "data" / "generated" / profile
+
+
+def ensure_dataset(profile: str, workers: int | None = None, progress: bool = True) -> Path:
+    """Generate the profile's simulated dataset unless a complete one with the same settings exists."""
+    from adapgrasp_lite.data import synth
+
+    p = profiles.get(profile)
+    return Path(synth.generate(dataset_dir(profile), images=p.images, seed=p.seed, workers=workers,
+                               progress=progress))
+
+
+def run_dir(model: str, profile: str, tag: str = "") -> Path:
+    profiles.get(profile)
+    return home() / "runs" / profile / f"{model}{tag}"
+
+
+# Profiles whose checkpoints are trained once and committed under runs/<profile>/ (model weights,
+# log.jsonl, run.json): the chapters and CI evaluate them and never train them.
+SHIPPED_PROFILES = ("book",)
+# Shipped weights are stored in half precision when evaluating them moves no val metric by more
+# than this (`ship_run` measures it and keeps full precision otherwise).
+HALF_TOLERANCE = 1e-3
+
+
+class ShippedCheckpointError(RuntimeError):
+    """A shipped checkpoint is missing or was trained with other settings than the code would use."""
+
+
+def retrain_command(profile: str) -> str:
+    return f"adapgrasp prepare --profile {profile} --train"
+
+
+def verify_shipped(model: str, profile: str, tag: str = "", **train_options) -> Path:
+    """The shipped `runs/<profile>/<model><tag>/checkpoint.pt`, checked against what this code would train.
+
+    Raises ShippedCheckpointError naming the file, the first differing settings and the command
+    that retrains it, before any expensive work. Needs the profile's dataset (its settings are
+    part of a run's settings).
+    """
+    from adapgrasp_lite.models import checkpoint
+    from adapgrasp_lite.training import train
+
+    path = run_dir(model, profile, tag) / "checkpoint.pt"
+    if not path.exists():
+        raise ShippedCheckpointError(f"{path} is missing: the {profile!r} profile's checkpoints are shipped with "
+                                     f"the repository; restore runs/{profile}/ from git or retrain with "
+                                     f"`{retrain_command(profile)}`")
+    ck = checkpoint.load_checkpoint(path)
+    want = train.run_settings(model, dataset_dir(profile), profile=profile, **train_options)
+    diff = train._settings_diff(ck["settings"], want)
+    if diff:
+        raise ShippedCheckpointError(f"{path} was trained with other settings than this code would use "
+                                     f"({'; '.join(diff[:3])}); retrain with `{retrain_command(profile)}` "
+                                     f"and commit runs/{profile}/")
+    if ck["epoch"] < want["epochs"]:
+        raise ShippedCheckpointError(f"{path} holds epoch {ck['epoch']} of {want['epochs']}: an unfinished run; "
+                                     f"finish it with `{retrain_command(profile)}`")
+    return path
+
+
+def ensure_checkpoint(model: str, profile: str, tag: str = "", progress: bool = True, train_missing=None,
+                      **train_options) -> Path:
+    """The finished run `runs/<profile>/<model><tag>/checkpoint.pt` of `model` on the profile's dataset.
+
+    A shipped profile's run (`SHIPPED_PROFILES`, one of `PROFILE_RUNS`) is verified, not trained
+    (`verify_shipped`); any other run (another profile, an extra seed) is trained unless a
+    finished one with the same settings exists.
+    `train_missing=True` trains a shipped profile's run too (`adapgrasp prepare --train`).
+    """
+    from adapgrasp_lite.training import train
+
+    data = ensure_dataset(profile, progress=progress)
+    if train_missing is None:  # extra seeds (reproduce --seeds N) are not shipped: they train
+        train_missing = profile not in SHIPPED_PROFILES or model + tag not in run_names()
+    if not train_missing:
+        return verify_shipped(model, profile, tag, **train_options)
+    # replace_other: a run folder here is a cache of this code's runs; one of other settings
+    # (the code or a preset changed) is replaced, never continued
+    return Path(train.train(model=model, data=data, out=run_dir(model, profile, tag), profile=profile,
+                            progress=progress, replace_other=True, **train_options))
+
+
+def _half(state: dict) -> dict:
+    """float32 tensors -> float16; every other tensor (int counters, float64 sums) unchanged."""
+    import torch
+
+    return {k: (v.half() if v.dtype == torch.float32 else v) for k, v in state.items()}
+
+
+def _val_metrics_of(ck: dict, data) -> dict:
+    from adapgrasp_lite.models import checkpoint
+    from adapgrasp_lite.training import evaluate
+
+    det = checkpoint.detector_from_checkpoint(ck).eval()
+    res = evaluate.evaluate(det, data, "val", pr_curve=False)
+    from adapgrasp_lite.training.evaluate import METRIC_KEYS
+
+    return {k: res[k] for k in METRIC_KEYS if k in res}
+
+
+def _metric_gap(a: dict, b: dict) -> float:
+    import math
+
+    gaps = [abs(a[k] - b[k]) for k in a if k in b and isinstance(a[k], (int, float)) and isinstance(b[k], (int, float))
+            and not (math.isnan(a[k]) and math.isnan(b[k]))]
+    return max(gaps, default=0.0)
+
+
+def ship_run(run: Path, data, threads: int = 1, wall_s: float | None = None, keep_snapshots=None) -> dict:
+    """Turn a finished run folder into what the repository ships; returns its run.json record.
+
+    Every `checkpoint*.pt` is rewritten model-only (no optimiser or RNG state). The final
+    checkpoint is stored in half precision when that keeps every val metric within HALF_TOLERANCE
+    of full precision (measured here), else in full precision; epoch snapshots always in half
+    precision, with the measured gap recorded. Snapshots are kept only when `keep_snapshots`
+    (default: the run folder's name is one of SNAPSHOT_RUNS), and never the last one, which holds
+    the final weights again. `run.json` records the machine, threads, training time,
+    the commit and, per file, the precision, the measured metric gap and the weights' SHA-256
+    (`checkpoint.weights_sha256`; `checkpoint.load_checkpoint` checks it, which covers the checkpoints
+    shipped before checkpoints carried their own digest).
+    """
+    import json
+    import platform
+
+    import torch
+
+    from adapgrasp_lite.models import checkpoint
+
+    run = Path(run)
+    final = checkpoint.load_checkpoint(run / "checkpoint.pt")
+    history = final.get("history", [])
+    files = {}
+    before = {}
+    if (run / "run.json").exists():
+        before = json.loads((run / "run.json").read_text()).get("files", {})
+    if keep_snapshots is None:
+        keep_snapshots = run.name in SNAPSHOT_RUNS
+    last = run / f"checkpoint_epoch{int(final['epoch']):02d}.pt"
+    for f in run.glob("checkpoint_epoch*.pt"):
+        # the last snapshot holds the final weights again (`reproduce` reads checkpoint.pt for it)
+        if not keep_snapshots or f == last:
+            f.unlink()
+    for f in sorted(run.glob("checkpoint*.pt")):
+        ck = checkpoint.load_checkpoint(f)
+        if ck["epoch"] < final["settings"]["epochs"] and f.name == "checkpoint.pt":
+            raise ShippedCheckpointError(f"{f}: epoch {ck['epoch']} of {final['settings']['epochs']}; "
+                                         f"only finished runs are shipped")
+        slim = {k: ck[k] for k in ("format", "version", "model_name", "config", "settings", "epoch", "model")}
+        slim["history"] = ck.get("history", [])
+        if any(v.dtype == torch.float16 for v in ck["model"].values()):  # shipped before: keep its record
+            files[f.name] = {**before.get(f.name, {"precision": "float16", "metric_gap": None}),
+                             checkpoint.DIGEST_KEY: checkpoint.weights_sha256(ck["model"])}
+            continue
+        full = _val_metrics_of(slim, data)
+        half = {**slim, "model": _half(slim["model"])}
+        gap = _metric_gap(full, _val_metrics_of(half, data))
+        # Snapshots go to half precision whatever the gap (recorded): at full precision Table III's
+        # eight snapshots alone would take 50 of the 60 MB budget. Final checkpoints, which every
+        # chapter evaluates, keep full precision unless half precision is within HALF_TOLERANCE.
+        snapshot = f.name != "checkpoint.pt"
+        keep = half if (snapshot or gap <= HALF_TOLERANCE) else slim
+        checkpoint.save_checkpoint(f, keep)
+        files[f.name] = {"precision": "float16" if keep is half else "float32", "metric_gap": gap,
+                         checkpoint.DIGEST_KEY: checkpoint.weights_sha256(keep["model"])}
+    try:
+        cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
+    except (OSError, StopIteration):
+        cpu = platform.processor()
+    train_s = sum(float(r.get("epoch_time_s", 0.0)) for r in history)
+    record = {
+        "run": str(run.relative_to(home())) if run.is_relative_to(home()) else str(run),
+        "machine": {"cpu": cpu, "cores": os.cpu_count(), "platform": platform.platform()},
+        "threads": threads, "epochs": final["epoch"],
+        "train_time_s": round(train_s, 1), "wall_time_s": None if wall_s is None else round(wall_s, 1),
+        "cpu_hours": round(train_s * threads / 3600.0, 3),
+        "git_commit": git_commit(), "files": files,
+    }
+    from adapgrasp_lite.util import fileio
+
+    fileio.write_json(run / "run.json", record)
+    return record
+
+
+# Run-folder tags of the ablation arms, shared by `reproduce`, `experiments` and `prepare`.
+NO_DN_TAG = "_nodn"          # AdapGraspNet without grasp noise queries (Table III)
+NO_FGW_GAW_TAG = "-nofgwgaw"  # AdapGraspNet trained on rectangles only (Table V baseline)
+# The runs whose epoch snapshots a chapter reads (Table III's two arms); other runs ship their
+# final checkpoint only (`ship_run`).
+SNAPSHOT_RUNS = ("adapgrasp", "adapgrasp" + NO_DN_TAG)
+
+# Every checkpoint a profile's chapters ask for: (model, run-folder tag, train options). The tags
+# and options are the ones `reproduce.checkpoint`, `experiments.resolve_models` and
+# `clutter.profile_checkpoints` pass, so a prepared run is found again by them.
+PROFILE_RUNS = (
+    ("adapgrasp", "", {}),
+    ("adapgrasp", NO_DN_TAG, {"dn": False}),
+    ("adapgrasp", NO_FGW_GAW_TAG, {"fgw_gaw": False}),
+    ("ggcnn", "", {}),
+    ("grcnn", "", {}),
+    ("tfgrasp", "", {}),
+)
+
+
+def _prepare_one(job) -> str:
+    """Worker: train one run with one torch thread (two single-thread runs beat one two-thread
+    run on two cores: the small convolutions don't scale and threads spin under load), then, for a
+    shipped profile, slim it into what the repository ships (`ship_run`)."""
+    import torch
+
+    torch.set_num_threads(1)
+    profile, model, tag, opts = job
+    t = time.time()
+    ensure_checkpoint(model, profile, tag=tag, progress=False, train_missing=True, **opts)
+    if profile in SHIPPED_PROFILES:
+        ship_run(run_dir(model, profile, tag), dataset_dir(profile), threads=1, wall_s=time.time() - t)
+    return f"{model}{tag}: ready in {time.time() - t:.0f} s"
+
+
+def run_names() -> list[str]:
+    """The run-folder names of `PROFILE_RUNS` (adapgrasp, adapgrasp_nodn, ...)."""
+    return [m + tag for m, tag, _ in PROFILE_RUNS]
+
+
+def prepare(profile: str, jobs: int = 2, train: bool = False, only=None) -> None:
+    """Generate the profile's dataset, then make every run of `PROFILE_RUNS` ready.
+
+    A shipped profile's runs are verified against what the code would train (seconds; an error
+    names the retraining command); with `train=True`, or for any other profile, missing runs are
+    trained in `jobs` single-thread processes and finished runs reused. Runs the longest jobs
+    (AdapGraspNet) first so the pool ends together. `only` restricts to these run names.
+    """
+    import multiprocessing as mp
+
+    names = run_names()
+    bad = sorted(set(only or ()) - set(names))
+    if bad:
+        raise ValueError(f"unknown run name(s) {', '.join(bad)}; choose from {', '.join(names)}")
+    ensure_dataset(profile, progress=False)
+    todo = [(profile, m, tag, opts) for m, tag, opts in PROFILE_RUNS if not only or m + tag in only]
+    if profile in SHIPPED_PROFILES and not train:
+        for _, m, tag, opts in todo:
+            path = verify_shipped(m, profile, tag, **opts)
+            print(f"{m}{tag}: shipped checkpoint {path.relative_to(home())} matches the code", flush=True)
+        return
+    if jobs <= 1:
+        for job in todo:
+            print(_prepare_one(job), flush=True)
+        return
+    with mp.get_context("spawn").Pool(jobs, maxtasksperchild=1) as pool:
+        for line in pool.imap_unordered(_prepare_one, todo):
+            print(line, flush=True)
+
+
+def prepare_main(args) -> int:
+    t = time.time()
+    try:
+        prepare(args.profile, jobs=args.jobs, train=args.train, only=args.only)
+    except (ShippedCheckpointError, ValueError) as e:
+        from adapgrasp_lite.util import errors
+
+        return errors.fail("prepare", e)
+    print(f"prepare ({args.profile}): all checkpoints ready in {time.time() - t:.0f} s")
+    return 0

@@ -1,0 +1,109 @@
+"""Writing a results file: portable paths, the checkpoints' SHA-256, atomic JSON + Markdown.
+
+Every `results/<profile>/<name>.json` carries a `provenance(...)` block and goes through `write`,
+whichever experiment made it:
+
+- every string that is an absolute path inside the project is written relative to the project
+  root (`runs/book/adapgrasp/checkpoint.pt`), so no folder of the machine that built it shows;
+- `provenance["checkpoints"]` maps each checkpoint file the payload names (a string ending in
+  `.pt` that is a file) to its SHA-256, so a number can be cited against the exact weights;
+- the JSON and its Markdown rendering are written atomically (`fileio`).
+"""
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+import datetime as _dt
+import time
+
+from adapgrasp_lite.util import fileio, project
+
+CHECKPOINT_SUFFIX = ".pt"
+
+
+def provenance(command: str, profile: str, seeds, data_dir=None, started: float | None = None) -> dict:
+    """The block every results/*.json carries: how to regenerate each figure in it."""
+    from adapgrasp_lite.data import datasets  # torch-heavy: only when a dataset is described
+
+    return {
+        "command": command,
+        "profile": profile,
+        "seeds": list(seeds) if not isinstance(seeds, int) else [seeds],
+        "git_commit": project.git_commit(),
+        "dataset": datasets.dataset_settings(data_dir) if data_dir is not None else {},
+        "wall_time_s": None if started is None else round(time.time() - started, 1),
+        "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+    }
+
+
+def portable(obj):
+    """A copy of a JSON-like `obj` whose absolute project paths are relative to the project root."""
+    if isinstance(obj, dict):
+        return {k: portable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [portable(v) for v in obj]
+    if isinstance(obj, Path) or (isinstance(obj, str) and os.path.isabs(obj)):
+        return project.project_relative(obj)
+    return obj
+
+
+def checkpoint_files(obj) -> list[str]:
+    """Every string in `obj` that names an existing checkpoint file (suffix .pt), sorted, unique."""
+    found: set[str] = set()
+
+    def walk(o):
+        if isinstance(o, dict):
+            for v in o.values():
+                walk(v)
+        elif isinstance(o, (list, tuple)):
+            for v in o:
+                walk(v)
+        elif isinstance(o, str) and o.endswith(CHECKPOINT_SUFFIX):
+            p = Path(o) if os.path.isabs(o) else project.home() / o
+            if p.is_file():
+                found.add(o)
+
+    walk(obj)
+    return sorted(found)
+
+
+def checkpoint_digests(obj) -> dict[str, str]:
+    """{checkpoint path as written: SHA-256 of the file} for every checkpoint `obj` names."""
+    out = {}
+    for name in checkpoint_files(obj):
+        p = Path(name) if os.path.isabs(name) else project.home() / name
+        out[name] = fileio.sha256_file(p)
+    return out
+
+
+def markdown_table(header, rows) -> str:
+    """A GitHub-style Markdown table: `header` (list of str) over `rows` (lists of values).
+
+    Floats print with one decimal; everything else with `str`. A `|` inside a cell is escaped.
+    """
+    def cell(v):
+        return (f"{v:.1f}" if isinstance(v, float) else str(v)).replace("|", "\\|")
+
+    lines = ["| " + " | ".join(cell(h) for h in header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(cell(v) for v in r) + " |" for r in rows]
+    return "\n".join(lines) + "\n"
+
+
+def write(json_path, payload: dict, markdown: str) -> Path:
+    """Write `payload` (portable paths, checkpoint digests in its provenance) and `markdown` beside it.
+
+    Args:
+        json_path: the `.json` file to write; the Markdown goes to the same name with `.md`.
+        payload: a JSON-serialisable dict; its "provenance" block (if any) gains "checkpoints".
+        markdown: the human-readable rendering.
+    Returns:
+        `json_path` as a Path.
+    """
+    json_path = Path(json_path)
+    data = portable(payload)
+    if isinstance(data.get("provenance"), dict):
+        data["provenance"]["checkpoints"] = checkpoint_digests(data)
+    fileio.write_json(json_path, data)
+    fileio.write_text(json_path.with_suffix(".md"), markdown)
+    return json_path
