@@ -26,6 +26,7 @@ import numpy as np
 
 from adapgrasp_lite.training import artifacts
 from adapgrasp_lite.experiments import adapgrasp_sim as experiments
+from adapgrasp_lite.experiments import adapgrasp_trials
 from adapgrasp_lite.util import fileio
 from adapgrasp_lite.core import catalogue
 
@@ -36,27 +37,27 @@ TABLE5_TARGET_S = 180.0
 
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--model", default=experiments.ORACLE, help="checkpoint, or 'oracle' (default)")
+    ap.add_argument("--model", default=adapgrasp_trials.ORACLE, help="checkpoint, or 'oracle' (default)")
     ap.add_argument("--trials", type=int, default=22)
     ap.add_argument("--workers", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args(argv)
     started = time.time()
     n_cat = len(catalogue.CATALOGUE)
-    specs = [experiments.TrialSpec(model=args.model, categories=(i % n_cat,), seed=args.seed + i)
+    specs = [adapgrasp_trials.TrialSpec(model=args.model, categories=(i % n_cat,), seed=args.seed + i)
              for i in range(args.trials)]
     # warm-up: imports, detector load, first pybullet client (not part of a trial's cost)
-    experiments.run_trial(specs[0])
+    adapgrasp_trials.run_trial(specs[0])
 
     t = time.perf_counter()
-    serial = experiments.run_trials(specs, workers=1, progress=False)
+    serial = adapgrasp_trials.run_trials(specs, workers=1, progress=False)
     t_serial = time.perf_counter() - t
 
     t = time.perf_counter()
-    experiments.run_trials(specs[:args.workers], workers=args.workers, progress=False)
+    adapgrasp_trials.run_trials(specs[:args.workers], workers=args.workers, progress=False)
     t_startup = time.perf_counter() - t   # pool start (spawn, imports) plus one trial per worker
     t = time.perf_counter()
-    experiments.run_trials(specs, workers=args.workers, progress=False)
+    adapgrasp_trials.run_trials(specs, workers=args.workers, progress=False)
     t_par = time.perf_counter() - t
 
     per_trial = float(np.mean([r["wall_s"] for r in serial]))
@@ -70,7 +71,7 @@ def main(argv=None) -> int:
         "speedup": t_serial / t_par, "mean_trial_s": per_trial, "stage_s": stages,
         "trial_vs_target": per_trial / TRIAL_TARGET_S, "projected_table5_s": table5_s,
         "table5_vs_target": table5_s / TABLE5_TARGET_S,
-        "outcomes": experiments.count_outcomes(serial),
+        "outcomes": adapgrasp_trials.count_outcomes(serial),
     }
     print(f"model {args.model}, {args.trials} trials, {args.workers} workers, {os.cpu_count()} CPUs")
     print(f"serial    {rate_s:6.2f} trials/s   ({t_serial:.1f} s)")

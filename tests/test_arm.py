@@ -4,6 +4,7 @@ import pybullet as p
 import pytest
 
 from adapgrasp_lite.experiments import arm, adapgrasp_sim as experiments
+from adapgrasp_lite.experiments import adapgrasp_trials
 from adapgrasp_lite.core import camera
 from adapgrasp_lite.sim import physics as sim
 
@@ -51,7 +52,7 @@ def test_demo_scene_objects_in_view_and_apart():
 
 
 def test_demo_runs_to_an_empty_table_with_frames():
-    r = arm.run_demo(experiments.ORACLE, seed=0, objects=2)
+    r = arm.run_demo(adapgrasp_trials.ORACLE, seed=0, objects=2)
     assert r.cleared and r.remaining == 0 and r.stop_reason == "table empty"
     assert sum(g["success"] for g in r.grasps) == 2
     assert len(r.frames) >= 2 + 3 * len(r.grasps) and r.frames[0].image.shape == (240, 320, 3)

@@ -25,6 +25,7 @@ import tiny_detector
 from adapgrasp_lite.models import checkpoint
 from adapgrasp_lite import cli
 from adapgrasp_lite.data import datasets
+from adapgrasp_lite.data import formats
 from adapgrasp_lite.util import errors, fileio
 from adapgrasp_lite.experiments import adapgrasp_sim as experiments
 from adapgrasp_lite.training import train
@@ -313,8 +314,8 @@ def test_huge_numbers_and_deep_nesting_in_a_label_are_clean_problems(tiny, capsy
     assert "0000.json: 0[0]: x is too large" in out
     assert "0001.json: not valid JSON here: nested too deeply" in out
     assert "0002.json: not valid JSON here" in out
-    with pytest.raises(datasets.DatasetError, match="too large"):
-        datasets.load_adapgrasp_label(lab / "0000.json")
+    with pytest.raises(formats.DatasetError, match="too large"):
+        formats.load_adapgrasp_label(lab / "0000.json")
 
 
 # ---- 5. the small ones -------------------------------------------------------------------------

@@ -8,19 +8,22 @@ import pytest
 
 from adapgrasp_lite.core import camera
 from adapgrasp_lite.experiments import clutter
+from adapgrasp_lite.experiments import clutter_world
+from adapgrasp_lite.experiments import detectors
+from adapgrasp_lite.experiments import marker_sweep
 from adapgrasp_lite.core import grasp as G
 from adapgrasp_lite.policy.safety import GRASP, ArucoGate, SafetyStrategy
 
-CFG = clutter.WorldConfig()
+CFG = clutter_world.WorldConfig()
 
 
 def blob_detector():
-    return clutter.depth_blob_detector(CFG)
+    return detectors.depth_blob_detector(CFG)
 
 
 @pytest.fixture(scope="module")
 def world():
-    with clutter.ClutterWorld(seed=3, n_objects=10) as w:
+    with clutter_world.ClutterWorld(seed=3, n_objects=10) as w:
         yield w
 
 
@@ -47,13 +50,13 @@ def test_objects_pile_up(world):
 
 
 def test_depth_blob_detector_grasps_a_lone_box_across_its_short_side():
-    with clutter.ClutterWorld(seed=0, n_objects=0) as w:
+    with clutter_world.ClutterWorld(seed=0, n_objects=0) as w:
         b = w._box([0.05, 0.015, 0.02], [0.03, -0.02, w.floor_z + 0.02], (1, 0, 0, 1), mass=0.1,
                    orn=w.p.getQuaternionFromEuler([0, 0, 0.5]))
         w.objects.append(b)
         w.step(30)
         f = w.render()
-        pred = clutter.depth_blob_detector(CFG)(f.rgb, f.depth)
+        pred = detectors.depth_blob_detector(CFG)(f.rgb, f.depth)
     assert len(pred["grasps"]) == 1 and pred["scores"][0] == 1.0
     g = pred["grasps"][0]
     u, v, _ = camera.world_to_pixel([0.03, -0.02, w.floor_z + 0.04], w.K, w.cam_to_world)
@@ -67,17 +70,17 @@ def test_depth_blob_detector_grasps_a_lone_box_across_its_short_side():
 
 
 def test_same_seed_same_scene():
-    with clutter.ClutterWorld(seed=5, n_objects=4) as a, clutter.ClutterWorld(seed=5, n_objects=4) as b:
+    with clutter_world.ClutterWorld(seed=5, n_objects=4) as a, clutter_world.ClutterWorld(seed=5, n_objects=4) as b:
         np.testing.assert_array_equal(a.render().rgb, b.render().rgb)
 
 
 def test_gate_on_rendered_hand_with_and_without_marker(world):
     gate = ArucoGate()
-    pose = clutter.HandPose(0.0, 0.0, 0.22, yaw=0.7, roll=0.2, pitch=-0.15)
+    pose = clutter_world.HandPose(0.0, 0.0, 0.22, yaw=0.7, roll=0.2, pitch=-0.15)
     world.add_hand(pose, marker=True)
     fm = world.render()
     ids, corners = gate.detect(fm.rgb)
-    assert ids == [clutter.MARKER_ID]
+    assert ids == [clutter_world.MARKER_ID]
     # the detected marker lies on the hand's instance mask
     cu, cv = corners[0].mean(0).round().astype(int)
     assert fm.mask[cv, cu] == fm.hand_id
@@ -100,12 +103,12 @@ def test_gate_on_rendered_hand_with_and_without_marker(world):
 
 
 def test_marker_out_of_view_is_not_in_view():
-    with clutter.ClutterWorld(seed=0, n_objects=0) as w:
+    with clutter_world.ClutterWorld(seed=0, n_objects=0) as w:
         # 40 cm to the side at 35 cm below the camera: outside the 45-degree field of view
-        w.add_hand(clutter.HandPose(0.40, 0.0, 0.25), marker=True)
+        w.add_hand(clutter_world.HandPose(0.40, 0.0, 0.25), marker=True)
         assert not w.marker_in_view()
         assert ArucoGate().detect(w.render().rgb)[0] == []
-        w.add_hand(clutter.HandPose(0.0, 0.0, 0.25), marker=False)
+        w.add_hand(clutter_world.HandPose(0.0, 0.0, 0.25), marker=False)
         assert not w.marker_in_view()
 
 
@@ -117,13 +120,13 @@ def test_collision_is_contact_with_a_neighbour_during_the_approach():
     """A small box with a tall one 4 cm beside it along x: jaws opened along x hit the tall box,
     jaws opened along y do not (and grasp the small one)."""
     for yaw, expect_collision in ((0.0, True), (np.pi / 2, False)):
-        with clutter.ClutterWorld(seed=0, n_objects=0) as w:
+        with clutter_world.ClutterWorld(seed=0, n_objects=0) as w:
             fz = w.floor_z
             target = w._box([0.012, 0.012, 0.02], [0, 0, fz + 0.02], (1, 0, 0, 1), mass=0.05)
             tall = w._box([0.01, 0.03, 0.04], [0.045, 0, fz + 0.04], (0, 0, 1, 1), mass=0.3)
             w.objects += [target, tall]
             w.step(60)
-            out = clutter.execute_grasp(w, _plan(0, 0, fz + 0.04, yaw, 0.075), target)
+            out = clutter_world.execute_grasp(w, _plan(0, 0, fz + 0.04, yaw, 0.075), target)
             assert out["collision"] is expect_collision
             assert (tall in out["collided_with"]) is expect_collision
             if not expect_collision:
@@ -131,11 +134,11 @@ def test_collision_is_contact_with_a_neighbour_during_the_approach():
 
 
 def test_grasp_on_nothing_counts_any_contact():
-    with clutter.ClutterWorld(seed=0, n_objects=0) as w:
+    with clutter_world.ClutterWorld(seed=0, n_objects=0) as w:
         b = w._box([0.015, 0.015, 0.02], [0, 0, w.floor_z + 0.02], (1, 0, 0, 1), mass=0.1)
         w.objects.append(b)
         w.step(30)
-        out = clutter.execute_grasp(w, _plan(0.0, 0.0, w.floor_z + 0.04, 0.0, 0.06), None)
+        out = clutter_world.execute_grasp(w, _plan(0.0, 0.0, w.floor_z + 0.04, 0.0, 0.06), None)
         assert out["collision"] and out["collided_with"] == [b]
 
 
@@ -181,7 +184,7 @@ def test_table2_smoke_gate_stops_whenever_a_marker_is_seen(tmp_path, monkeypatch
         assert not x["wrongful_stop"]
     assert sum(m["stopped"]) >= 1
     rob = t["robustness"]
-    assert set(rob["rates"]) == set(clutter.ROBUSTNESS)
+    assert set(rob["rates"]) == set(marker_sweep.ROBUSTNESS)
     assert all(sum(v) == 0 for v in rob["false_detections"].values())
     assert (tmp_path / "results" / "smoke" / "safety_table2.json").exists()
 
@@ -190,10 +193,10 @@ def test_marker_robustness_extremes():
     rng = np.random.default_rng(0)
     bg = np.full((480, 640, 3), 120, np.uint8)
     gate = ArucoGate()
-    assert gate(clutter.paste_marker(bg, rng, 60))
-    assert not gate(clutter.paste_marker(bg, rng, 4))
-    assert not gate(clutter.paste_marker(bg, rng, 60, tilt_deg=89.5))
-    assert not gate(clutter.paste_marker(bg, rng, 0, noise_sigma=30))
+    assert gate(marker_sweep.paste_marker(bg, rng, 60))
+    assert not gate(marker_sweep.paste_marker(bg, rng, 4))
+    assert not gate(marker_sweep.paste_marker(bg, rng, 60, tilt_deg=89.5))
+    assert not gate(marker_sweep.paste_marker(bg, rng, 0, noise_sigma=30))
 
 
 def test_cli_rejects_a_missing_checkpoint(capsys):

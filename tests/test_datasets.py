@@ -10,6 +10,8 @@ import torch
 
 from adapgrasp_lite import cli
 from adapgrasp_lite.data import datasets
+from adapgrasp_lite.data import scan
+from adapgrasp_lite.data import formats
 from adapgrasp_lite.core import grasp
 
 FIX = Path(__file__).resolve().parents[1] / "data" / "fixtures"
@@ -21,7 +23,7 @@ D = np.radians
 # ---- official labels -------------------------------------------------------------------------
 
 def test_load_adapgrasp_label_conversions():
-    g, lab, inst = datasets.load_adapgrasp_label(TINY / "train_label" / "0000.json", return_instances=True)
+    g, lab, inst = formats.load_adapgrasp_label(TINY / "train_label" / "0000.json", return_instances=True)
     # [x, y, width_i, width_e, height, angle, rank] -> (x, y, w, h, theta, fgw, gaw)
     expected = np.array([
         [320, 240, 60, 20, -np.pi / 2, 40, 0.875],   # 90 deg folds to -90 deg; rank 4 -> 0.875
@@ -35,7 +37,7 @@ def test_load_adapgrasp_label_conversions():
 
 
 def test_angle_270_is_folded():
-    g, lab = datasets.load_adapgrasp_label(TINY / "train_label" / "0001.json")
+    g, lab = formats.load_adapgrasp_label(TINY / "train_label" / "0001.json")
     # 270 deg -> -90 deg; 135 deg -> -45 deg.
     np.testing.assert_allclose(g[:, grasp.THETA], [-np.pi / 2, -np.pi / 4], atol=1e-12)
     np.testing.assert_allclose(g[0, :2], [100.5, 200.25])
@@ -63,8 +65,8 @@ BAD = {  # fixture -> (key, index, message fragment); key None = a file-level pr
 def test_bad_label_names_file_key_index(name):
     key, index, fragment = BAD[name]
     path = FIX / "bad_labels" / name
-    with pytest.raises(datasets.DatasetError) as e:
-        datasets.load_adapgrasp_label(path)
+    with pytest.raises(formats.DatasetError) as e:
+        formats.load_adapgrasp_label(path)
     err = e.value
     assert isinstance(err, ValueError)
     assert (err.file, err.key, err.index) == (str(path), key, index)
@@ -77,22 +79,22 @@ def test_bad_label_names_file_key_index(name):
 def test_unknown_keys(tmp_path, key):
     p = tmp_path / "0000.json"
     p.write_text(json.dumps({key: [[1, 1, 10, 5, 4, 0, 1]]}))
-    with pytest.raises(datasets.DatasetError, match="unknown key"):
-        datasets.load_adapgrasp_label(p)
+    with pytest.raises(formats.DatasetError, match="unknown key"):
+        formats.load_adapgrasp_label(p)
 
 
 @pytest.mark.parametrize("key, cat", [("0", 0), ("22", 22), ("22a", 22), ("10a", 10)])
 def test_valid_keys(tmp_path, key, cat):
     p = tmp_path / "0000.json"
     p.write_text(json.dumps({key: [[1, 1, 10, 5, 4, 0, 1]]}))
-    assert datasets.load_adapgrasp_label(p)[1].tolist() == [cat]
+    assert formats.load_adapgrasp_label(p)[1].tolist() == [cat]
 
 
 def test_booleans_are_not_numbers(tmp_path):
     p = tmp_path / "0000.json"
     p.write_text(json.dumps({"1": [[1, 1, 10, 5, 4, 0, True]]}))
-    with pytest.raises(datasets.DatasetError, match=r"1\[0\]: rank is not a number"):
-        datasets.load_adapgrasp_label(p)
+    with pytest.raises(formats.DatasetError, match=r"1\[0\]: rank is not a number"):
+        formats.load_adapgrasp_label(p)
 
 
 def test_save_load_round_trip(tmp_path):
@@ -102,11 +104,11 @@ def test_save_load_round_trip(tmp_path):
                   [500, 380, 80, 25, np.pi / 4, 80, 0.125]])
     labels, inst = np.array([3, 3, 3, 21]), np.array([0, 0, 1, 0])
     p = tmp_path / "out" / "0000.json"
-    datasets.save_adapgrasp_label(p, g, labels, inst)
+    formats.save_adapgrasp_label(p, g, labels, inst)
     raw = json.loads(p.read_text())
     assert list(raw) == ["3", "3a", "21"]
     assert raw["3"][0] == [320.25, 240.0, 60.0, 40.0, 20.0, -90.0, 4]
-    g2, l2, i2 = datasets.load_adapgrasp_label(p, return_instances=True)
+    g2, l2, i2 = formats.load_adapgrasp_label(p, return_instances=True)
     np.testing.assert_allclose(g2, g, atol=1e-12)
     assert l2.tolist() == labels.tolist() and i2.tolist() == inst.tolist()
     assert not list(p.parent.glob(".*"))  # no temporary left behind
@@ -115,18 +117,18 @@ def test_save_load_round_trip(tmp_path):
 def test_save_refuses_what_the_format_cannot_hold(tmp_path):
     g = np.array([[10, 10, 20, 5, 0, 10, 0.875]] * 3)
     with pytest.raises(ValueError, match="at most 2 instances"):
-        datasets.save_adapgrasp_label(tmp_path / "a.json", g, [4, 4, 4], [0, 1, 2])
+        formats.save_adapgrasp_label(tmp_path / "a.json", g, [4, 4, 4], [0, 1, 2])
     with pytest.raises(ValueError, match="not one of the levels"):
-        datasets.save_adapgrasp_label(tmp_path / "a.json", [[10, 10, 20, 5, 0, 10, 0.5]], [4])
+        formats.save_adapgrasp_label(tmp_path / "a.json", [[10, 10, 20, 5, 0, 10, 0.5]], [4])
     with pytest.raises(ValueError, match="exceeds width_i"):
-        datasets.save_adapgrasp_label(tmp_path / "a.json", [[10, 10, 20, 5, 0, 30, 0.875]], [4])
+        formats.save_adapgrasp_label(tmp_path / "a.json", [[10, 10, 20, 5, 0, 30, 0.875]], [4])
     assert not (tmp_path / "a.json").exists()
 
 
 # ---- Cornell and Jacquard ---------------------------------------------------------------------
 
 def test_cornell_loader():
-    g = datasets.load_cornell_grasps(FIX / "cornell" / "pcd0100cpos.txt")
+    g = formats.load_cornell_grasps(FIX / "cornell" / "pcd0100cpos.txt")
     nan = np.nan
     expected = np.array([
         [25, 25, 30, 10, 0.0, 30, nan],                # p0 (10,20) -> p1 (40,20): along +x
@@ -140,18 +142,18 @@ def test_cornell_loader():
 def test_cornell_bad_input(tmp_path):
     p = tmp_path / "pcd0000cpos.txt"
     p.write_text("1 2\n3 4\n5 6\n")
-    with pytest.raises(datasets.DatasetError, match=r"line 3: 3 point lines is not a multiple of 4"):
-        datasets.load_cornell_grasps(p)
+    with pytest.raises(formats.DatasetError, match=r"line 3: 3 point lines is not a multiple of 4"):
+        formats.load_cornell_grasps(p)
     p.write_text("1 2\n3 4\n5 x\n7 8\n")
-    with pytest.raises(datasets.DatasetError, match=r"pcd0000cpos.txt: line 3: not a number"):
-        datasets.load_cornell_grasps(p)
+    with pytest.raises(formats.DatasetError, match=r"pcd0000cpos.txt: line 3: not a number"):
+        formats.load_cornell_grasps(p)
     p.write_text("1 2\n1 2\n1 2\n1 2\n")
-    with pytest.raises(datasets.DatasetError, match=r"line 1: degenerate rectangle"):
-        datasets.load_cornell_grasps(p)
+    with pytest.raises(formats.DatasetError, match=r"line 1: degenerate rectangle"):
+        formats.load_cornell_grasps(p)
 
 
 def test_jacquard_loader():
-    g = datasets.load_jacquard_grasps(FIX / "jacquard" / "0_fixture_grasps.txt")
+    g = formats.load_jacquard_grasps(FIX / "jacquard" / "0_fixture_grasps.txt")
     nan = np.nan
     expected = np.array([
         [512, 300.5, 40, 15, D(-30), 40, nan],   # theta_ours = -theta
@@ -164,22 +166,22 @@ def test_jacquard_loader():
 def test_jacquard_bad_input(tmp_path):
     p = tmp_path / "x_grasps.txt"
     p.write_text("1;2;3;4;5\n1;2;3;4\n")
-    with pytest.raises(datasets.DatasetError, match=r"line 2: expected 5 values, got 4"):
-        datasets.load_jacquard_grasps(p)
+    with pytest.raises(formats.DatasetError, match=r"line 2: expected 5 values, got 4"):
+        formats.load_jacquard_grasps(p)
     p.write_text("1;2;3;-4;5\n")
-    with pytest.raises(datasets.DatasetError, match=r"line 1: w and h must be > 0"):
-        datasets.load_jacquard_grasps(p)
+    with pytest.raises(formats.DatasetError, match=r"line 1: w and h must be > 0"):
+        formats.load_jacquard_grasps(p)
 
 
 # ---- folder scan and the CLI ------------------------------------------------------------------
 
 def test_scan_valid_folder():
-    assert datasets.scan_dataset(TINY) == []
-    assert datasets._scan(TINY)[1] == {"images": 3, "objects": 6, "grasps": 7}
+    assert scan.scan_dataset(TINY) == []
+    assert scan._scan(TINY)[1] == {"images": 3, "objects": 6, "grasps": 7}
 
 
 def test_scan_reports_every_problem():
-    problems = datasets.scan_dataset(BROKEN)
+    problems = scan.scan_dataset(BROKEN)
     expected = [
         "train_img/notes.txt: unexpected file",
         "train_img/0001.png: no label train_label/0001.json",
@@ -233,7 +235,7 @@ def test_dataset_items():
     assert 0.0 <= image.min() and image.max() <= 1.0 and image.max() > 0.5
     assert t["image_id"] == "0000" and t["orig_size"].tolist() == [480, 640]
     assert t["grasps"].dtype == torch.float32 and t["labels"].dtype == torch.int64
-    g, lab = datasets.load_adapgrasp_label(TINY / "train_label" / "0000.json")
+    g, lab = formats.load_adapgrasp_label(TINY / "train_label" / "0000.json")
     np.testing.assert_allclose(t["grasps"].numpy(), g, rtol=1e-6)  # original pixels, not resized
     assert t["labels"].tolist() == lab.tolist()
     # Pixel (row 60, col 80) of the 4x-reduced image is the mean of a 4x4 block (INTER_AREA);
@@ -287,13 +289,13 @@ def test_hflip_is_seeded_and_consistent():
 
 
 def test_dataset_bad_folders(tmp_path):
-    with pytest.raises(datasets.DatasetError, match="test_img: missing"):
+    with pytest.raises(formats.DatasetError, match="test_img: missing"):
         datasets.AdapGraspDataset(TINY, "test")
     root = tmp_path / "d"
     shutil.copytree(TINY, root)
     (root / "train_img" / "0001.png").unlink()
-    with pytest.raises(datasets.DatasetError, match=r"0001.json: missing image train_img/0001.png"):
+    with pytest.raises(formats.DatasetError, match=r"0001.json: missing image train_img/0001.png"):
         datasets.AdapGraspDataset(root, "train")
     shutil.copy(FIX / "bad_labels" / "rank_outside.json", root / "val_label" / "0000.json")
-    with pytest.raises(datasets.DatasetError, match=r"val_label/0000.json: 7\[1\]: rank"):
+    with pytest.raises(formats.DatasetError, match=r"val_label/0000.json: 7\[1\]: rank"):
         datasets.AdapGraspDataset(root, "val")

@@ -7,12 +7,14 @@ import pytest
 
 from adapgrasp_lite.policy import execution as E
 from adapgrasp_lite.experiments import adapgrasp_sim as X
+from adapgrasp_lite.experiments import adapgrasp_trials
 from adapgrasp_lite.sim import physics as sim
+from adapgrasp_lite.core import mechanics
 from adapgrasp_lite.core import catalogue as C
 
 
 def ns(**kw):
-    base = dict(experiment="table4", model=X.ORACLE, profile="smoke", trials=1, workers=1)
+    base = dict(experiment="table4", model=adapgrasp_trials.ORACLE, profile="smoke", trials=1, workers=1)
     base.update(kw)
     return argparse.Namespace(**base)
 
@@ -35,7 +37,7 @@ def test_dispatch_table_and_bad_arguments(capsys):
 
 def test_count_outcomes_by_hand():
     rs = [{"outcome": o} for o in ["success", "success", "damaged", "unstable", "no_grasp"]]
-    c = X.count_outcomes(rs)
+    c = adapgrasp_trials.count_outcomes(rs)
     assert (c["success"], c["damaged"], c["unstable"], c["no_grasp"], c["trials"]) == (2, 1, 1, 1, 5)
     assert c["accuracy"] == pytest.approx(40.0)
 
@@ -46,14 +48,14 @@ def test_grasp_point_moves_along_the_camera_ray():
     T[:3, :3] = np.diag([1.0, -1.0, -1.0])
     T[2, 3] = 0.5
     plan = type("P", (), {"position_robot": np.array([0.1, 0.0, 0.04])})()
-    pos, scale = X.grasp_point(plan, T)
-    z = X.grasp_height(0.04)
+    pos, scale = E.grasp_point(plan, T)
+    z = E.grasp_height(0.04)
     assert z == pytest.approx(0.02)                         # mid-height of a 4 cm object
     t = (0.5 - z) / (0.5 - 0.04)
     np.testing.assert_allclose(pos, [0.1 * t, 0.0, z], atol=1e-12)
     assert scale == pytest.approx(t)
     # a thin object: the pads stop above the table
-    assert X.grasp_height(0.005) == pytest.approx(sim.gripper_spec("compliant").pad_radius + X.PAD_CLEARANCE)
+    assert E.grasp_height(0.005) == pytest.approx(mechanics.gripper_spec("compliant").pad_radius + E.PAD_CLEARANCE)
 
 
 def test_target_under_uses_the_mask_then_the_nearest_object():
@@ -61,31 +63,31 @@ def test_target_under_uses_the_mask_then_the_nearest_object():
     inst[10:20, 10:20] = 1
     inst[25:35, 40:50] = 2
     plan = lambda x, y: type("P", (), {"grasp": np.array([x, y, 10, 5, 0, 5, 0.5])})()
-    assert X.target_under(plan(15, 15), inst, [7, 8]) == 0
-    assert X.target_under(plan(45, 30), inst, [7, 8]) == 1
-    assert X.target_under(plan(38, 30), inst, [7, 8]) == 1    # on the table, nearest to object 2
-    assert X.target_under(plan(5, 5), np.zeros_like(inst), [7, 8]) == -1
+    assert adapgrasp_trials.target_under(plan(15, 15), inst, [7, 8]) == 0
+    assert adapgrasp_trials.target_under(plan(45, 30), inst, [7, 8]) == 1
+    assert adapgrasp_trials.target_under(plan(38, 30), inst, [7, 8]) == 1    # on the table, nearest to object 2
+    assert adapgrasp_trials.target_under(plan(5, 5), np.zeros_like(inst), [7, 8]) == -1
 
 
 def test_force_threshold_holds_every_catalogue_object():
-    f = X.force_threshold()
-    spec = sim.gripper_spec("compliant")
-    need = [sim.HOLD_MARGIN * c["mass"][1] * sim.GRAVITY / (2 * c["friction"] * spec.pad_friction) for c in C.CATALOGUE]
+    f = E.force_threshold()
+    spec = mechanics.gripper_spec("compliant")
+    need = [mechanics.HOLD_MARGIN * c["mass"][1] * mechanics.GRAVITY / (2 * c["friction"] * spec.pad_friction) for c in C.CATALOGUE]
     assert f >= max(need) - 1e-12 and f == pytest.approx(max(need))
     # ... and it exceeds the damage limit of the weakest objects: the reason FGW matters
     assert f > min(c["damage_force"] for c in C.CATALOGUE)
 
 
 def test_single_object_scene_is_seeded_and_in_view():
-    a, b = X.single_object_scene(3, seed=11), X.single_object_scene(3, seed=11)
+    a, b = adapgrasp_trials.single_object_scene(3, seed=11), adapgrasp_trials.single_object_scene(3, seed=11)
     assert json.dumps(a) == json.dumps(b)
-    assert json.dumps(a) != json.dumps(X.single_object_scene(3, seed=12))
+    assert json.dumps(a) != json.dumps(adapgrasp_trials.single_object_scene(3, seed=12))
     assert [o["category"] for o in a["objects"]] == [3]
 
 
 def test_oracle_trial_result_fields_and_rigid_force_closing_damages_the_cup():
     cup = C.category("plastic_cup")["id"]
-    r = X.run_trial(X.TrialSpec(model=X.ORACLE, categories=(cup,), seed=5, gripper="rigid", use_fgw=False))
+    r = adapgrasp_trials.run_trial(adapgrasp_trials.TrialSpec(model=adapgrasp_trials.ORACLE, categories=(cup,), seed=5, gripper="rigid", use_fgw=False))
     assert r["outcome"] in ("success", "damaged", "unstable", "no_grasp")
     assert r["target_category"] == cup and r["plan"]["final_width"] is None
     json.dumps(r)
@@ -94,9 +96,9 @@ def test_oracle_trial_result_fields_and_rigid_force_closing_damages_the_cup():
 
 
 def test_run_trials_parallel_equals_serial():
-    specs = [X.TrialSpec(model=X.ORACLE, categories=(c,), seed=c) for c in (0, 7)]
-    serial = X.run_trials(specs, workers=1, progress=False)
-    par = X.run_trials(specs, workers=2, progress=False)
+    specs = [adapgrasp_trials.TrialSpec(model=adapgrasp_trials.ORACLE, categories=(c,), seed=c) for c in (0, 7)]
+    serial = adapgrasp_trials.run_trials(specs, workers=1, progress=False)
+    par = adapgrasp_trials.run_trials(specs, workers=2, progress=False)
     strip = lambda r: {k: v for k, v in r.items() if k not in ("wall_s", "stage_s")}
     assert [strip(r) for r in serial] == [strip(r) for r in par]
 
@@ -114,7 +116,7 @@ def test_table4_command_writes_results_with_provenance(tmp_path, monkeypatch, ca
 
 
 def test_annotation_error_is_zero_for_the_oracle_and_counts_a_shift():
-    r = X.run_trial(X.TrialSpec(model=X.ORACLE, categories=(12,), seed=3))
+    r = adapgrasp_trials.run_trial(adapgrasp_trials.TrialSpec(model=adapgrasp_trials.ORACLE, categories=(12,), seed=3))
     e = X.annotation_error(r)
     assert e["centre_px"] == pytest.approx(0.0, abs=1e-9) and e["angle_deg"] == pytest.approx(0.0, abs=1e-9)
     moved = json.loads(json.dumps(r))

@@ -132,3 +132,16 @@ def test_imports_go_down_only(module):
     up = sorted(t for t in g[module] if layer(t) > layer(module))
     assert not up, (f"{module} ({LAYERS[layer(module)]}) imports from higher layers: "
                     + ", ".join(f"{t} ({LAYERS[layer(t)]})" for t in up))
+
+
+MAX_LINES = 400
+
+
+@pytest.mark.parametrize("module", sorted(m for m in modules() if m))
+def test_a_long_module_says_why(module):
+    """No module over MAX_LINES lines unless its docstring says why it is kept as one."""
+    path = modules()[module]
+    n = len(path.read_text().splitlines())
+    doc = ast.get_docstring(ast.parse(path.read_text())) or ""
+    assert n <= MAX_LINES or "Kept as one module" in doc, (
+        f"{module}: {n} lines; split it by concept or say in its docstring why it is kept as one module")

@@ -5,6 +5,7 @@ import pytest
 
 from adapgrasp_lite.core import camera
 from adapgrasp_lite.sim import physics as sim
+from adapgrasp_lite.core import mechanics
 from adapgrasp_lite.data.synth import annotate, scene
 from adapgrasp_lite.core import catalogue
 from adapgrasp_lite.data.synth import validate as V
@@ -69,7 +70,7 @@ def test_widths_beyond_the_gripper_are_clipped_and_reported(cid):
     obj, gw = V.trial_setup(_cid("apple"), 0, 0)
     g = gw[0]
     r = sim.run_grasp_trial(obj, 0, g[:3], g[3], 0.5, final_width=g[5], cid=cid)
-    assert r.clipped and r.final_width <= sim.GRIPPERS["compliant"].max_width
+    assert r.clipped and r.final_width <= mechanics.GRIPPERS["compliant"].max_width
 
 
 @pytest.mark.parametrize("name", ["cake", "egg", "rolling_pin"])
@@ -83,7 +84,7 @@ def test_contact_force_is_series_stiffness_times_depth(cid, name):
     r = sim.run_grasp_trial(obj, 0, g[:3], g[3], g[4], final_width=g[5], cid=cid, trace=tr)
     hold = [t for t in tr if t["phase"] == "hold"]
     depth_total = go[i, 4] - hold[-1]["width"]
-    expect = sim.force_for_squeeze(depth_total, obj["profile"])
+    expect = mechanics.force_for_squeeze(depth_total, obj["profile"])
     assert np.mean(hold[-1]["force"]) == pytest.approx(expect, rel=0.1)
     assert r.outcome == "success"
 

@@ -8,7 +8,10 @@ import pytest
 
 from adapgrasp_lite.core import grasp as G
 from adapgrasp_lite.sim import physics as sim
+from adapgrasp_lite.core import mechanics
 from adapgrasp_lite.data import datasets
+from adapgrasp_lite.data import scan
+from adapgrasp_lite.data import formats
 from adapgrasp_lite.data.synth import annotate, generator, scene
 from adapgrasp_lite.core import catalogue
 from adapgrasp_lite.data.synth.stats import stats as dataset_stats
@@ -57,7 +60,7 @@ def test_annotation_invariants(cat):
     assert len(go) >= 2, CATEGORY_NAMES[cat]
     contact, open_w, fgw, gaw = go[:, 4], go[:, 5], go[:, 6], go[:, 7]
     assert np.all(fgw > 0) and np.all(fgw < contact) and np.all(contact < open_w)
-    assert np.all(open_w <= sim.GRIPPERS["compliant"].max_width)
+    assert np.all(open_w <= mechanics.GRIPPERS["compliant"].max_width)
     assert np.all(np.isin(gaw, G.GAW_LEVELS))
     gw = annotate.to_world(obj, go)
     if not obj["round"]:  # theta across the graspable axis
@@ -89,14 +92,14 @@ def test_annotators_average_then_quantise():
 
 def test_grip_force_rule_hand_computed():
     prof = {"mass": 0.2, "friction": 0.5, "stiffness": 1e5, "damage_force": 100.0, "kind": "rigid"}
-    f_hold = sim.HOLD_MARGIN * 0.2 * sim.GRAVITY / (2 * 0.5)  # 4.905 N
-    assert sim.grip_force_target(prof) == pytest.approx(max(f_hold, sim.FIRM_FORCE))
+    f_hold = mechanics.HOLD_MARGIN * 0.2 * mechanics.GRAVITY / (2 * 0.5)  # 4.905 N
+    assert mechanics.grip_force_target(prof) == pytest.approx(max(f_hold, mechanics.FIRM_FORCE))
     soft = dict(prof, kind="soft", damage_force=6.0)
-    assert sim.grip_force_target(soft) == pytest.approx(min(max(f_hold, sim.MIN_FORCE), 3.0))
+    assert mechanics.grip_force_target(soft) == pytest.approx(min(max(f_hold, mechanics.MIN_FORCE), 3.0))
     # squeeze = 2 F / k_c with k_c the series stiffness
-    k_c = 1 / (1 / 1e5 + 1 / sim.GRIPPERS["compliant"].pad_stiffness)
-    assert sim.squeeze_for_force(5.0, prof) == pytest.approx(2 * 5.0 / k_c)
-    assert sim.force_for_squeeze(sim.squeeze_for_force(5.0, prof), prof) == pytest.approx(5.0)
+    k_c = 1 / (1 / 1e5 + 1 / mechanics.GRIPPERS["compliant"].pad_stiffness)
+    assert mechanics.squeeze_for_force(5.0, prof) == pytest.approx(2 * 5.0 / k_c)
+    assert mechanics.force_for_squeeze(mechanics.squeeze_for_force(5.0, prof), prof) == pytest.approx(5.0)
 
 
 def test_fgw_near_edges_for_fragile_and_deeper_for_rigid_heavy():
@@ -118,7 +121,7 @@ def test_annotated_fgw_gives_the_target_force_in_the_simulator():
         gw = annotate.to_world(obj, annotate.object_grasps(obj, None))
         best = gw[np.argmax(gw[:, 6])]
         r = sim.run_grasp_trial(obj, 0, best[:3], best[3], best[4], final_width=best[5])
-        target = sim.grip_force_target(obj["profile"])
+        target = mechanics.grip_force_target(obj["profile"])
         assert r.hold_force == pytest.approx(target, rel=0.2), name
 
 
@@ -161,9 +164,9 @@ def test_layout_and_official_format(small):
     for split, n in sizes.items():
         for kind in generator.KINDS:
             assert len(list((small / f"{split}_{kind}").glob("[0-9]*"))) == n
-    assert datasets.scan_dataset(small) == []
+    assert scan.scan_dataset(small) == []
     sc = json.loads((small / "train_scene" / "0000.json").read_text())
-    g, lab = datasets.load_adapgrasp_label(small / "train_label" / "0000.json")
+    g, lab = formats.load_adapgrasp_label(small / "train_label" / "0000.json")
     assert len(g) == sum(len(o["grasps_px"]) for o in sc["objects"])
     assert np.all(g[:, G.FGW] <= g[:, G.W] + 1e-9)
     c = G.to_corners(g)
@@ -174,7 +177,7 @@ def test_layout_and_official_format(small):
     # the unseen split holds unseen categories only, the others none
     for split in ("train", "val", "test", "unseen"):
         for f in (small / f"{split}_label").glob("*.json"):
-            _, lab = datasets.load_adapgrasp_label(f)
+            _, lab = formats.load_adapgrasp_label(f)
             assert set(lab.tolist()) <= set(UNSEEN_IDS if split == "unseen" else SEEN_IDS)
 
 
@@ -233,7 +236,7 @@ def test_stats_counts(small):
     c = dataset_stats(small)
     assert c["total"]["images"] == 10
     n_obj = sum(len(json.loads(f.read_text())["objects"]) for f in small.glob("*_scene/*.json"))
-    n_g = sum(len(datasets.load_adapgrasp_label(f)[0]) for f in small.glob("*_label/*.json"))
+    n_g = sum(len(formats.load_adapgrasp_label(f)[0]) for f in small.glob("*_label/*.json"))
     assert c["total"]["objects"] <= n_obj and c["total"]["grasps"] == n_g
     assert sum(c["gaw"].values()) == n_g
     assert sum(c["objects_per_image"].values()) == 10

@@ -29,7 +29,7 @@ def build_parser() -> argparse.ArgumentParser:
     data = sub.add_parser("data", help="dataset tools").add_subparsers(dest="data_command", required=True)
     c = data.add_parser("check", help="scan an AdapGraspDataset-layout folder and list every problem")
     c.add_argument("path")
-    c.set_defaults(func=_call("data.datasets:check_main"))
+    c.set_defaults(func=_call("data.scan:check_main"))
     g = data.add_parser("generate", help="generate the simulated AdapGrasp-Sim dataset")
     g.add_argument("--out", required=True)
     g.add_argument("--images", type=int, default=3000)

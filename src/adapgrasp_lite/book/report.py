@@ -13,6 +13,9 @@ returns two lists, nothing typed by hand:
 `write(profile)` stores both as `report.json` and `report.csv` beside the results, with the
 provenance of every results file it read (command, commit, checkpoints and their SHA-256).
 `adapgrasp report --profile book` runs it; the book's "Reproduction report" page shows it.
+
+Kept as one module (about 440 lines): each claim's rule sits beside the numbers it reads, so a
+reader checks a verdict in one file.
 """
 from __future__ import annotations
 

@@ -18,6 +18,9 @@ from dataclasses import dataclass, field
 import numpy as np
 from adapgrasp_lite.sim.bullet import p
 import pybullet_data
+from adapgrasp_lite.policy import execution
+from adapgrasp_lite.experiments import detectors
+from adapgrasp_lite.experiments import adapgrasp_trials
 
 PANDA_URDF = "franka_panda/panda.urdf"
 ARM_JOINTS = tuple(range(7))
@@ -266,7 +269,7 @@ def run_demo(model: str, seed: int = 0, objects: int = 4, max_grasps: int | None
              threshold: float | None = None) -> DemoResult:
     """Clear a table of `objects` objects with the Panda and Algorithm 1; see the module docstring.
 
-    model: a checkpoint path, or `experiments.ORACLE` (the scene's annotation as detector).
+    model: a checkpoint path, or `adapgrasp_trials.ORACLE` (the scene's annotation as detector).
     max_grasps: grasp attempts allowed (default 2 x objects). Frames (side view, 320 x 240) are
     kept at each grasp's pre-grasp, closed and lifted moments, and at the start and the end.
     """
@@ -276,7 +279,7 @@ def run_demo(model: str, seed: int = 0, objects: int = 4, max_grasps: int | None
     from adapgrasp_lite.sim import physics as sim
 
     max_grasps = 2 * objects if max_grasps is None else max_grasps
-    threshold = experiments.DEFAULT_THRESHOLD if threshold is None else threshold
+    threshold = execution.DEFAULT_THRESHOLD if threshold is None else threshold
     scene = demo_scene(seed, objects)
     K, T = np.asarray(scene["K"]), np.asarray(scene["cam_to_world"])
     cid = sim.connect()
@@ -299,7 +302,7 @@ def run_demo(model: str, seed: int = 0, objects: int = 4, max_grasps: int | None
         arm.move_to(park, 0.0, steps=480)
         arm.step(60)
         snap("start")
-        detector = None if model == experiments.ORACLE else experiments._detector(model)
+        detector = None if model == adapgrasp_trials.ORACLE else adapgrasp_trials.cached_detector(model)
         for k in range(max_grasps):
             left = _on_table(world, world.bodies)
             if not left:
@@ -308,16 +311,16 @@ def run_demo(model: str, seed: int = 0, objects: int = 4, max_grasps: int | None
             if detector is None:
                 live = {**scene, "objects": [o for o, b in zip(scene["objects"], world.bodies) if b in left]}
                 live = _with_current_poses(live, world, left)
-                pred = experiments.oracle_prediction(live, seed + k)
+                pred = adapgrasp_trials.oracle_prediction(live, seed + k)
             else:
-                pred = experiments.trial_prediction(detector, rgb)
+                pred = detectors.trial_prediction(detector, rgb)
 
             def execute(plan, k=k):
-                pos_r, scale = experiments.grasp_point(plan, T_c_r)
+                pos_r, scale = execution.grasp_point(plan, T_c_r)
                 pos = (W @ np.append(pos_r, 1.0))[:3]
                 pos[2] = max(pos[2], MIN_GRASP_Z)   # the Panda's fingertips must not hit the table
                 yaw = plan.yaw  # robot and world axes are parallel (the base is only translated)
-                target_i = experiments.target_under(plan, inst, world.bodies)
+                target_i = adapgrasp_trials.target_under(plan, inst, world.bodies)
                 target = world.bodies[target_i] if target_i >= 0 else None
                 z0 = None if target is None else p.getBasePositionAndOrientation(target, physicsClientId=cid)[0][2]
                 arm.set_width(min(plan.init_width * scale, MAX_WIDTH))
@@ -344,8 +347,8 @@ def run_demo(model: str, seed: int = 0, objects: int = 4, max_grasps: int | None
                 return {"success": bool(lifted), "target": target_i, "ik_error": float(err)}
 
             res = execution.adapgrasp_execution(pred, depth, K, T_c_r, execute, limits=execution.GripperLimits(
-                0.0, MAX_WIDTH), threshold=threshold, top_k=experiments.TOP_K,
-                relative=experiments.RELATIVE, max_executions=1)
+                0.0, MAX_WIDTH), threshold=threshold, top_k=execution.TOP_K,
+                relative=execution.RELATIVE, max_executions=1)
             if res.last is None:
                 out.stop_reason = "the detector proposed no graspable candidate"
                 break

@@ -15,6 +15,10 @@ other; the `smoke` profile of the tests writes to `runs/smoke/results/`, which g
 figure is stored in the table's units (percent, FW-MAE in pixels) beside the paper's, with the
 values of each seed, their mean and sample standard deviation, the checkpoint it came from, and a
 `provenance` block (command, profile, seeds, git commit, dataset settings, wall time).
+
+Kept as one module (about 470 lines): the three tables share the evaluation of a checkpoint, the
+seeds' summary, the Markdown and the results file; splitting them would repeat that plumbing three
+times.
 """
 from __future__ import annotations
 
@@ -28,6 +32,7 @@ import numpy as np
 from adapgrasp_lite.training import artifacts, results
 from adapgrasp_lite.core import profiles
 from adapgrasp_lite.models import registry
+from adapgrasp_lite.data import formats
 
 TABLES = ("table1", "table2", "table3")
 # The rows of the paper's Tables I and II, in its order (the baselines first).
@@ -437,7 +442,7 @@ def example_predictions(profile: str, n_images: int = 3, seed: int = 0, threshol
     if not files:
         raise FileNotFoundError(f"{data}/test_img holds no images")
     images = [evaluate.read_image(f) for f in files]
-    gts = [datasets.load_adapgrasp_label(Path(data) / "test_label" / f"{f.stem}.json")[0] for f in files]
+    gts = [formats.load_adapgrasp_label(Path(data) / "test_label" / f"{f.stem}.json")[0] for f in files]
     preds = {}
     for m in TABLE_ORDER:
         det = evaluate.load_detector(checkpoint(m, profile, seed=seed, progress=False))

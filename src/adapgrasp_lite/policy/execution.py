@@ -25,6 +25,7 @@ from typing import Callable
 
 import numpy as np
 
+from adapgrasp_lite.core import catalogue, mechanics
 from adapgrasp_lite.core import grasp as G
 
 
@@ -275,3 +276,65 @@ def adapgrasp_execution(prediction: dict, depth_image, K, T_cam_to_robot, execut
         if outcome["success"] or (max_executions is not None and len(result.executed) >= max_executions):
             break
     return result
+
+
+# ----------------------------------------------------------------------------------------------
+# The parameters of our robot: which predictions are candidates, where the pads close
+# ----------------------------------------------------------------------------------------------
+# Which predictions are Algorithm 1's candidates: the TOP_K best by score with a score of at least
+# DEFAULT_THRESHOLD and at least RELATIVE x the best score. The paper's detector is thresholded
+# at an absolute score; a model trained for minutes on a CPU is not calibrated (its best scores
+# sit near 0.3), so an absolute 0.5 would leave it without candidates.
+DEFAULT_THRESHOLD = 0.1
+RELATIVE = 0.75
+TOP_K = 10
+MAX_GRIP_DEPTH = 0.03        # m, pads at most this far below the seen top surface (see `grasp_height`)
+PAD_CLEARANCE = 0.001        # m, the spherical pads stay this far above the table (as `synth.annotate`)
+
+
+def gripper_limits(gripper="compliant") -> GripperLimits:
+    """`GripperLimits` of a gripper of `mechanics.GRIPPERS`: [0, its max opening]."""
+    return GripperLimits(0.0, mechanics.gripper_spec(gripper).max_width)
+
+
+def force_threshold(gripper="compliant") -> float:
+    """The fixed closing force (N) of the strategy without FGW.
+
+    Chosen as a practitioner would without stiffness knowledge: enough to hold the heaviest,
+    most slippery catalogue object with the margin the annotation uses,
+    max over categories of HOLD_MARGIN m_max g / (2 mu).
+    """
+    spec = mechanics.gripper_spec(gripper)
+    return float(max(mechanics.HOLD_MARGIN * c["mass"][1] * mechanics.GRAVITY / (2.0 * c["friction"] * spec.pad_friction)
+                     for c in catalogue.CATALOGUE))
+
+
+def grasp_height(top_z: float, gripper="compliant") -> float:
+    """Height (m) of the gripper frame (pad centres) for a grasp whose surface point is at `top_z`.
+
+    The depth camera sees the object's top; the table plane (z = 0 in the robot frame) is known.
+    The pads go down to the middle of the object's height, at most MAX_GRIP_DEPTH below its top,
+    and the spherical pads (radius `pad_radius`) never come closer than PAD_CLEARANCE to the table.
+    """
+    spec = mechanics.gripper_spec(gripper)
+    z = top_z - min(top_z / 2.0, MAX_GRIP_DEPTH)
+    return float(max(z, spec.pad_radius + PAD_CLEARANCE))
+
+
+def grasp_point(plan, cam_to_world, gripper="compliant"):
+    """Where the gripper frame goes for a plan, and the factor its widths scale by.
+
+    Algorithm 1 back-projects the grasp pixel at the depth of the surface the camera sees (the
+    object's top). The pads close lower, at `grasp_height`; the point there is the one on the same
+    camera ray (the pixel is the projection of the grasp centre, not of the top above it), and a
+    width seen at the surface depth spans (depth there / surface depth) as much at that height.
+    Returns (position (3,) m, scale).
+    """
+    T = np.asarray(cam_to_world, dtype=np.float64)
+    origin, p_top = T[:3, 3], np.asarray(plan.position_robot, dtype=np.float64)
+    z = grasp_height(p_top[2], gripper)
+    ray = p_top - origin
+    if abs(ray[2]) < 1e-9:
+        return np.array([p_top[0], p_top[1], z]), 1.0
+    t = (z - origin[2]) / ray[2]          # p_top is t = 1; depth (camera z) scales with t
+    return origin + t * ray, float(t)

@@ -25,6 +25,7 @@ from adapgrasp_lite.models.checkpoint import (
     load_checkpoint,
     resolve_checkpoint,
 )
+from adapgrasp_lite.data import dataset_json
 
 METRIC_KEYS = ("gp", "recall", "fw_mae", "fw_mre", "top1")
 METRIC_NAMES = {"gp": "GP (%)", "recall": "recall (%)", "fw_mae": "FW-MAE (px)", "fw_mre": "FW-MRE (%)",
@@ -161,7 +162,7 @@ def evaluate_main(args) -> int:
         if not data.is_dir():
             return errors.fail(cmd, f"dataset folder does not exist ({data})" if not data.exists()
                                else f"dataset folder is not a folder ({data})")
-        datasets.require_complete(data)
+        dataset_json.require_complete(data)
         info = det.checkpoint_info
         out = Path(args.out) if args.out else Path(info["path"]).parent / f"metrics_{args.split}.json"
         fileio.check_output_file(out)

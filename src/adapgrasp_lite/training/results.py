@@ -18,6 +18,7 @@ import datetime as _dt
 import time
 
 from adapgrasp_lite.util import fileio, project
+from adapgrasp_lite.data import dataset_json
 
 CHECKPOINT_SUFFIX = ".pt"
 
@@ -31,7 +32,7 @@ def provenance(command: str, profile: str, seeds, data_dir=None, started: float 
         "profile": profile,
         "seeds": list(seeds) if not isinstance(seeds, int) else [seeds],
         "git_commit": project.git_commit(),
-        "dataset": datasets.dataset_settings(data_dir) if data_dir is not None else {},
+        "dataset": dataset_json.dataset_settings(data_dir) if data_dir is not None else {},
         "wall_time_s": None if started is None else round(time.time() - started, 1),
         "date": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
     }

@@ -15,6 +15,10 @@ Determinism: the data order (DistributedSampler, seeded by seed and epoch), the 
 dataset's, seeded by seed, epoch and index) and every RNG used inside an epoch are seeded from
 (seed, epoch, rank), so a run resumed from the
 checkpoint of epoch k ends bit-identical to an uninterrupted one.
+
+Kept as one module (about 560 lines): the loop and everything that makes a resumed run bit-identical
+to an uninterrupted one (RNG state, seeded epochs, the run folder's lock and settings check) read in
+one place; the checkpoint format is `models.checkpoint`, the recipe `models.schedule`.
 """
 from __future__ import annotations
 
@@ -41,6 +45,7 @@ from adapgrasp_lite.models.checkpoint import (
 )
 from adapgrasp_lite.models.registry import build_detector, resolve_config, with_dn
 from adapgrasp_lite.models.schedule import Schedule, schedule_for
+from adapgrasp_lite.data import dataset_json
 
 # The loss of each of the first STEP_LOSSES optimiser steps is kept in the first log row
 # ("step_losses"): a test retrains those steps from the recorded seed and compares, the proof
@@ -247,7 +252,7 @@ def run_settings(model: str, data, config="cpu", profile: str = "book", epochs: 
     return _jsonable({
         "model": model, "config": cfg, "preset": preset, "profile": profile, "epochs": epochs,
         "seed": seed, "dn": dn, "fgw_gaw": fgw_gaw, "schedule": dataclasses.asdict(sched),
-        "dataset": datasets.dataset_settings(data), "world_size": world, "hflip": True,
+        "dataset": dataset_json.dataset_settings(data), "world_size": world, "hflip": True,
     })
 
 
@@ -307,7 +312,7 @@ def train(model: str = "adapgrasp", data=None, out=None, config="cpu", profile: 
                                 else f"dataset folder {data} is not a folder")
     if max_steps is not None and max_steps < 1:
         raise ValueError(f"max_steps must be >= 1, got {max_steps}")
-    datasets.require_complete(data)
+    dataset_json.require_complete(data)
     if max_steps is None:
         datasets.verify_splits(data, ("train", "val"))
     settings = run_settings(model, data, config=config, profile=profile, epochs=epochs, seed=seed, dn=dn,

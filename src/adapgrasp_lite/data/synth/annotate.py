@@ -8,7 +8,7 @@ In the object frame (x = graspable axis, z = 0 at the table) a grasp is a row
     contact      object width between the jaws there (first contact), m
     open         initial jaw separation w = contact + CLEARANCE, m
     fgw          final jaw separation, m: contact - squeeze, the squeeze making the grip force
-                 F = k_c * squeeze / 2 equal to `sim.grip_force_target` (see `sim`)
+                 F = k_c * squeeze / 2 equal to `mechanics.grip_force_target` (see `sim`)
     gaw          affordance weight, one of the four levels
 
 `to_image` turns these into (K, 7) pixel grasps of a top-down camera (`adapgrasp_lite.core.grasp`).
@@ -21,6 +21,7 @@ import numpy as np
 
 from adapgrasp_lite.core import camera, grasp as G
 from adapgrasp_lite.sim import physics as sim
+from adapgrasp_lite.core import mechanics
 
 CLEARANCE = 0.02          # w = local width + CLEARANCE (1 cm each side), m
 ANNOTATORS = 5            # simulated annotators, as the paper's five volunteers
@@ -124,7 +125,7 @@ def gaw_from_score(score, rng: np.random.Generator | None, annotators: int = ANN
 
 def object_grasps(obj: dict, rng: np.random.Generator | None = None, gripper="compliant") -> np.ndarray:
     """Object-frame grasps of one object, (K, 8): x, y, z, alpha, contact, open, fgw, gaw (see module doc)."""
-    spec = sim.gripper_spec(gripper)
+    spec = mechanics.gripper_spec(gripper)
     prof = obj["profile"]
     half = spec.pad_size / 2
     foot = object_footprint(obj, colliding_only=True)
@@ -144,8 +145,8 @@ def object_grasps(obj: dict, rng: np.random.Generator | None = None, gripper="co
             xs[np.argmin(np.abs(xs - com))] = com
         cands = [(float(x), math.pi / 2) for x in xs]
         reach = max(abs(a - com), abs(b - com), 1e-6)
-    force = sim.grip_force_target(prof, spec)
-    squeeze = sim.squeeze_for_force(force, prof, spec)
+    force = mechanics.grip_force_target(prof, spec)
+    squeeze = mechanics.squeeze_for_force(force, prof, spec)
     for x, alpha in cands:
         cs = cross_section(obj, x, 0.002, alpha, samples=3)  # the spherical pads touch near the centre line
         if cs is None:

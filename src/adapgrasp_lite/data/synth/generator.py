@@ -9,7 +9,7 @@ Per split S in train, val, test, unseen and image NNNN:
     S_scene/NNNN.json   the scene (camera, objects, profiles, grasps in world and pixels)
 
 and `dataset.json` at the top (settings, counts, `complete`, and `files`: the size and SHA-256 of
-every file, `datasets.damaged_files`). Image i of a dataset is drawn from
+every file, `dataset_json.damaged_files`). Image i of a dataset is drawn from
 its own generator seeded by (seed, i), so the bytes do not depend on the number of workers or on
 which images were made before. Each file is written atomically and the label last, so an image
 counts as done exactly when its label exists; an interrupted run resumes where it stopped.
@@ -32,6 +32,8 @@ from adapgrasp_lite.core import grasp as G
 from adapgrasp_lite.sim import physics as sim
 from adapgrasp_lite.data.synth import scene as S
 from adapgrasp_lite.core.catalogue import CATEGORY_NAMES, UNSEEN_IDS
+from adapgrasp_lite.data import formats
+from adapgrasp_lite.data import dataset_json
 
 SPLITS = ("train", "val", "test", "unseen")
 KINDS = ("img", "depth", "mask", "scene", "label")   # write order: the label last
@@ -124,8 +126,8 @@ def annotation_counts(images: int, seed: int = 0) -> dict:
 
 
 def write_image(root, split: str, index: int, files: dict) -> None:
-    """Write the files of one image, each atomically, the label last (`datasets.save_adapgrasp_label`)."""
-    from adapgrasp_lite.data.datasets import save_adapgrasp_label
+    """Write the files of one image, each atomically, the label last (`formats.save_adapgrasp_label`)."""
+    from adapgrasp_lite.data.formats import save_adapgrasp_label
 
     ps = paths(root, split, index)
     for k in KINDS[:-1]:
@@ -197,7 +199,7 @@ def generate(out_dir, images: int = 3000, seed: int = 0, workers: int | None = N
 
 def manifest(root) -> dict:
     """{relative path: [size, SHA-256]} of every file of the dataset's split folders."""
-    from adapgrasp_lite.data.datasets import file_record
+    from adapgrasp_lite.data.dataset_json import file_record
 
     root = Path(root)
     out = {}
@@ -213,7 +215,7 @@ def manifest(root) -> dict:
 
 def _damaged_images(root: Path, meta: dict, images: int, verify: str) -> set:
     """Global indices of the images that have a file missing, or one the manifest says is damaged."""
-    from adapgrasp_lite.data.datasets import damaged_files
+    from adapgrasp_lite.data.dataset_json import damaged_files
 
     bad_rel = {rel for rel, _ in damaged_files(root, meta, hashes=(verify == "hash"))}
     out = set()
@@ -225,7 +227,8 @@ def _damaged_images(root: Path, meta: dict, images: int, verify: str) -> set:
 
 
 def _generate(root: Path, images: int, seed: int, workers, progress: bool, verify: str = "size") -> Path:
-    from adapgrasp_lite.data.datasets import DatasetError, read_meta
+    from adapgrasp_lite.data.dataset_json import read_meta
+    from adapgrasp_lite.data.formats import DatasetError
 
     want = settings(images, seed)
     meta_path = root / "dataset.json"

@@ -25,6 +25,7 @@ from adapgrasp_lite.core import camera
 from adapgrasp_lite.sim import physics as sim
 from adapgrasp_lite.data.synth import annotate
 from adapgrasp_lite.core.catalogue import CATALOGUE, COLOR_JITTER, SCALE_RANGE, SEEN_IDS, UNSEEN_IDS
+from adapgrasp_lite.core import mechanics
 
 WIDTH, HEIGHT = 640, 480
 FOV_DEG = 45.0                                # vertical field of view (RealSense D435 colour: 42)
@@ -139,7 +140,7 @@ def annotate_scene(scene: dict, rng: np.random.Generator, gripper="compliant") -
 
     Grasps whose rectangle leaves the image are dropped (from both lists).
     """
-    spec = sim.gripper_spec(gripper)
+    spec = mechanics.gripper_spec(gripper)
     K, T = np.asarray(scene["K"]), np.asarray(scene["cam_to_world"])
     W, H = scene["image_size"]
     for obj in scene["objects"]:

@@ -12,6 +12,7 @@ from pathlib import Path
 
 from adapgrasp_lite.core import grasp as G
 from adapgrasp_lite.core.catalogue import CATEGORY_NAMES
+from adapgrasp_lite.data import scan
 
 SPLITS = ("train", "val", "test", "unseen")
 
@@ -68,9 +69,9 @@ class InvalidDataset(ValueError):
 
 def stats(root) -> dict:
     """`count(root)` of an existing dataset folder that passes `adapgrasp data check`'s validation
-    (`datasets.scan_dataset`): InvalidDataset with its first problem otherwise, so that no NaN,
+    (`scan.scan_dataset`): InvalidDataset with its first problem otherwise, so that no NaN,
     unknown id or truncated file is counted."""
-    from adapgrasp_lite.data.datasets import scan_dataset
+    from adapgrasp_lite.data.scan import scan_dataset
 
     root = Path(root)
     if not root.is_dir():

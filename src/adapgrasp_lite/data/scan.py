@@ -1,0 +1,128 @@
+"""`adapgrasp data check`: scan an AdapGraspDataset-layout folder and list every problem.
+
+`scan_dataset(root)` reads every label and image header of every split, with the manifest checks
+of `dataset_json`, and returns one line per problem (file, key or line, index, what is wrong)
+instead of stopping at the first; `check_main` is the command.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from adapgrasp_lite.util import errors, fileio
+from adapgrasp_lite.core import grasp
+from adapgrasp_lite.data.dataset_json import meta_problems
+from adapgrasp_lite.data.formats import SPLITS, DatasetError, parse_label, read_json, visible_files
+
+
+def _image_size(path: Path):
+    """((H, W), None) of an image, or (None, what is wrong) if it cannot be read or decoded."""
+    import cv2
+
+    try:
+        im = fileio.imread(path, cv2.IMREAD_UNCHANGED)
+    except OSError as e:
+        return None, f"unreadable image: {e.strerror or e}"
+    return (None, "unreadable image") if im is None else (im.shape[:2], None)
+
+
+def scan_dataset(root) -> list[str]:
+    """Check an AdapGraspDataset-layout folder; returns every problem, one line each.
+
+    For every split present (`<split>_img/` and/or `<split>_label/` for train, val, test,
+    unseen): each image readable and of the same size as the others, each label valid and
+    paired with an image (and each image with a label), each grasp centre inside its image,
+    no other files in those folders. A line reads `path: key[index]: what is wrong` (or
+    `path: what is wrong` for a whole file). An empty list means the folder is valid.
+    """
+    return _scan(root)[0]
+
+
+def _scan(root) -> tuple[list[str], dict]:
+    """`scan_dataset` plus counts {images, objects, grasps} over the valid image/label pairs."""
+    root = Path(root)
+    problems: list[str] = []
+    counts = {"images": 0, "objects": 0, "grasps": 0}
+    if not root.is_dir():
+        return [f"{root}: no such directory"], counts
+    sizes: dict[Path, tuple] = {}
+    labelled = []  # (label path, grasps, objects, image path)
+    found = False
+    for split in SPLITS:
+        img_dir, lab_dir = root / f"{split}_img", root / f"{split}_label"
+        if not img_dir.is_dir() and not lab_dir.is_dir():
+            continue
+        found = True
+        if not lab_dir.is_dir():
+            problems.append(f"{lab_dir}: missing (its images in {img_dir.name}/ have no labels)")
+            continue
+        if not img_dir.is_dir():
+            problems.append(f"{img_dir}: missing (the labels in {lab_dir.name}/ have no images)")
+            continue
+        images, labels = visible_files(img_dir, ".png"), visible_files(lab_dir, ".json")
+        for folder, keep in ((img_dir, ".png"), (lab_dir, ".json")):
+            for p in sorted(folder.iterdir()):
+                if p.suffix != keep and not p.name.startswith("."):
+                    problems.append(f"{p}: unexpected file (expected only NNNN{keep} here)")
+        for stem, ip in images.items():
+            if stem not in labels:
+                problems.append(f"{ip}: no label {lab_dir.name}/{stem}.json")
+            size, err = _image_size(ip)
+            if size is None:
+                problems.append(f"{ip}: {err}")
+            else:
+                sizes[ip] = size
+        for stem, lp in labels.items():
+            try:
+                obj = read_json(lp)
+            except DatasetError as e:
+                problems.append(str(e))
+                continue
+            g, _, _, n_obj, errs = parse_label(obj, lp)
+            problems.extend(str(e) for e in errs)
+            if stem not in images:
+                problems.append(f"{lp}: missing image {img_dir.name}/{stem}.png")
+            elif not errs:
+                labelled.append((lp, obj, g, n_obj, images[stem]))
+    if not found:
+        problems.append(f"{root}: no {'/'.join(SPLITS)} folders (<split>_img/ and <split>_label/)")
+    problems.extend(meta_problems(root, hashes=True))
+    # The common image size is the most frequent one; others are reported.
+    if sizes:
+        values = list(sizes.values())
+        common = max(set(values), key=values.count)
+        for ip, s in sizes.items():
+            if s != common:
+                problems.append(f"{ip}: image is {s[1]}x{s[0]}, the others are {common[1]}x{common[0]}")
+    for lp, obj, g, n_obj, ip in labelled:
+        if ip not in sizes:
+            continue
+        h, w = sizes[ip]
+        keys = [(k, i) for k, v in obj.items() for i in range(len(v))]  # same order as the rows of g
+        outside = (g[:, grasp.X] < 0) | (g[:, grasp.X] > w) | (g[:, grasp.Y] < 0) | (g[:, grasp.Y] > h)
+        for r in np.flatnonzero(outside):
+            k, i = keys[r]
+            problems.append(f"{lp}: {k}[{i}]: centre ({g[r, 0]:g}, {g[r, 1]:g}) outside the {w}x{h} image")
+        counts["images"] += 1
+        counts["objects"] += n_obj
+        counts["grasps"] += len(g)
+    return problems, counts
+
+
+def check_main(args) -> int:
+    """`adapgrasp data check PATH`: print every problem (exit 1) or a summary line (exit 0)."""
+    root = Path(args.path)
+    if not root.is_dir():
+        what = "not a directory" if root.exists() else "no such directory"
+        return errors.fail("data check", f"{what} ({root})", 2)
+    try:
+        problems, counts = _scan(root)
+    except OSError as e:
+        return errors.fail("data check", e)
+    for p in problems:
+        print(p)
+    if problems:
+        return errors.fail("data check", f"{len(problems)} problem(s) ({root})")
+    print(f"{counts['images']} images, {counts['objects']} objects, {counts['grasps']} grasps")
+    return 0
