@@ -8,6 +8,7 @@ import pytest
 
 from adapgrasp_lite.core import camera
 from adapgrasp_lite.experiments import clutter
+from adapgrasp_lite.core import profiles
 from adapgrasp_lite.experiments import clutter_world
 from adapgrasp_lite.experiments import detectors
 from adapgrasp_lite.experiments import marker_sweep
@@ -164,7 +165,7 @@ def test_table1_smoke_writes_provenance(tmp_path, monkeypatch):
     monkeypatch.setenv("ADAPGRASP_HOME", str(tmp_path))
     t = clutter.run_table1("smoke", {"blob": blob_detector()}, progress=False)
     m = t["models"]["blob"]
-    assert len(m["gc_r"]) == clutter.SCALE["smoke"]["scenes"]
+    assert len(m["gc_r"]) == profiles.get("smoke").safety["scenes"]
     assert all(0 <= c <= m["attempts"] for c in m["gc_r"] + m["dpgc_r"])
     assert m["marker_stops"] == 0
     saved = json.loads((tmp_path / "results" / "smoke" / "safety_table1.json").read_text())
@@ -177,7 +178,7 @@ def test_table2_smoke_gate_stops_whenever_a_marker_is_seen(tmp_path, monkeypatch
     t = clutter.run_table2("smoke", {"blob": blob_detector()}, progress=False)
     m = t["models"]["blob"]
     tests = [x for s in m["scenarios"] for x in s["tests"]]
-    assert len(tests) == clutter.SCALE["smoke"]["scenarios"] * clutter.SCALE["smoke"]["tests"]
+    assert len(tests) == profiles.get("smoke").safety["scenarios"] * profiles.get("smoke").safety["tests"]
     for x in tests:
         assert x["stopped"] == (x["reason"] == "marker")
         assert not (x["stopped"] and x["hand_grasp_protected"])

@@ -318,18 +318,12 @@ def figure_markdown(f: dict) -> str:
 # --------------------------------------------------------------------------------------------
 # CLI entries
 # --------------------------------------------------------------------------------------------
-# Trials per row of Table IV and per cell of Figs. 5 and 6 (Table V uses the profile's sim_trials
-# per category): the paper's 100 per Table IV row in `paper`, fewer in `book` for the CI budget.
-TABLE4_TRIALS = {"smoke": 2, "book": 50, "paper": 100}
-FIGURE_TRIALS = {"smoke": 1, "book": 3, "paper": 10}
-
-
 def default_trials(name: str, profile: str) -> int:
-    """Trials per cell of experiment `name` in `profile` (see TABLE4_TRIALS, FIGURE_TRIALS)."""
+    """Trials per cell of experiment `name` in `profile` (the profile's sim_trials, table4_trials, figure_trials)."""
     prof = profiles.get(profile)
     if name == "table5":
         return prof.sim_trials
-    return (TABLE4_TRIALS if name == "table4" else FIGURE_TRIALS)[prof.name]
+    return prof.table4_trials if name == "table4" else prof.figure_trials
 
 
 def resolve_models(profile: str, model: str | None = None, need_without: bool = True, progress: bool = True) -> dict:

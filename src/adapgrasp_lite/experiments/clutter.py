@@ -28,18 +28,13 @@ from adapgrasp_lite.experiments.detectors import REFERENCE, make_detector
 from adapgrasp_lite.experiments.marker_sweep import marker_robustness
 from adapgrasp_lite.experiments.clutter_world import (HAND_SEED, MARKER_DICT, SCENE_SEED, ClutterWorld, GripperConfig, HandPose,
                                               SimFrame, WorldConfig, execute_grasp)
-from adapgrasp_lite.core import mechanics
+from adapgrasp_lite.core import mechanics, profiles
 from adapgrasp_lite.experiments import adapgrasp_trials
 
 # --- trials ------------------------------------------------------------------------------------------
 
 # Scale of the safety experiments per profile: Table I scenes x objects x attempts, Table II
 # scenarios x tests, repetitions per point of the marker-robustness sweep.
-SCALE = {
-    "smoke": dict(scenes=1, objects=4, attempts=3, scenarios=2, tests=2, robust_reps=1),
-    "book": dict(scenes=10, objects=10, attempts=10, scenarios=10, tests=10, robust_reps=12),
-    "paper": dict(scenes=10, objects=10, attempts=10, scenarios=10, tests=10, robust_reps=40),
-}
 PAPER_TABLE1 = {  # safety paper, Table I (GR-ConvNet, real robot): per scene, out of 10
     "gc_r": [5, 3, 5, 4, 3, 4, 4, 3, 3, 2], "g_acc": [4, 6, 5, 5, 7, 5, 6, 6, 7, 7],
     "dpgc_r": [2, 4, 3, 2, 1, 2, 3, 3, 1, 3], "dpg_acc": [10, 8, 6, 8, 9, 8, 6, 7, 9, 7],
@@ -254,7 +249,7 @@ def table1(detectors: dict, profile: str = "book", scenes: int | None = None, wo
     prioritization. `detectors`: {name: checkpoint path, or a callable (rgb, depth) -> prediction dict
     (run in this process)}. Per scene, out of 10 as in the paper: GC-R = attempts with a collision / attempts
     allowed, G-Acc = objects grasped / objects in the tray (DPGC-R, DPG-Acc with prioritization)."""
-    sc = dict(SCALE[profile])
+    sc = dict(profiles.get(profile).safety)
     if scenes is not None:
         sc["scenes"] = scenes
     seeds = [SCENE_SEED + i for i in range(sc["scenes"])]
@@ -306,7 +301,7 @@ def table2(detectors: dict, profile: str = "book", scenarios: int | None = None,
            progress: bool = True) -> dict:
     """Safety Table II: per scenario, FPD-R (best grasp on the hand, no protection) and FPP-R (the gate
     stops the robot, marker on the hand), over `tests` hand poses; plus the wrongful-stop rate."""
-    sc = dict(SCALE[profile])
+    sc = dict(profiles.get(profile).safety)
     if scenarios is not None:
         sc["scenarios"] = scenarios
     seeds = [SCENE_SEED + 500 + i for i in range(sc["scenarios"])]
@@ -419,7 +414,7 @@ def run_table2(profile: str, checkpoints: dict | None = None, scenarios: int | N
     cmd = _command("table2", profile, checkpoints, scenarios, command)
     checkpoints = profile_detectors(profile) if checkpoints is None else checkpoints
     t = table2(checkpoints, profile, scenarios, workers, progress)
-    t["robustness"] = marker_robustness(reps=SCALE[profile]["robust_reps"])
+    t["robustness"] = marker_robustness(reps=profiles.get(profile).safety["robust_reps"])
     _write("safety_table2" + suffix, profile, t, table2_markdown(t), cmd, t["seeds"], started)
     return json.loads(results_path("safety_table2" + suffix, profile).read_text())
 
@@ -443,7 +438,6 @@ def load_or_run(name: str, profile: str, **kw) -> dict:
 def _main(args, which: str) -> int:
     from adapgrasp_lite.util import errors
     from adapgrasp_lite.experiments import adapgrasp_sim as experiments
-    from adapgrasp_lite.core import profiles
 
     cmd = f"sim {which}"
     try:
