@@ -280,12 +280,17 @@ def summarize_table1(plain: list, dp: list, attempts: int) -> dict:
     }
 
 
+def _scenario_header(name: str, n: int) -> list[str]:
+    """The heading and the header rows of one detector's per-scenario table (n scenarios)."""
+    return [f"**{name}**", "", "| Scenario | " + " | ".join(str(i + 1) for i in range(n)) + " | Overall (%) |",
+            "|---" * (n + 2) + "|"]
+
+
 def table1_markdown(t: dict) -> str:
     lines = []
     for name, m in t["models"].items():
         n = len(m["gc_r"])
-        lines += [f"**{name}**", "", "| Scenario | " + " | ".join(str(i + 1) for i in range(n)) + " | Overall (%) |",
-                  "|---" * (n + 2) + "|"]
+        lines += _scenario_header(name, n)
         for key, label, den in (("gc_r", "GC-R", "attempts"), ("g_acc", "G-Acc", "objects"),
                                 ("dpgc_r", "DPGC-R", "attempts"), ("dpg_acc", "DPG-Acc", "objects")):
             dens = [m["attempts"]] * n if den == "attempts" else m["objects"]
@@ -333,8 +338,7 @@ def table2_markdown(t: dict) -> str:
     lines = []
     for name, m in t["models"].items():
         k = len(m["tests"])
-        lines += [f"**{name}**", "", "| Scenario | " + " | ".join(str(i + 1) for i in range(k)) + " | Overall (%) |",
-                  "|---" * (k + 2) + "|"]
+        lines += _scenario_header(name, k)
         for key, label in (("fpd", "FPD-R (best grasp on the hand, no protection)"),
                            ("fpd_dp", "FPD-R after depth prioritization"),
                            ("stopped", "FPP-R (stopped by the marker)"),

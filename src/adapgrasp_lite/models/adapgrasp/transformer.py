@@ -14,6 +14,13 @@ from adapgrasp_lite.models.adapgrasp.deformable_attention import MSDeformAttn
 from adapgrasp_lite.models.adapgrasp.layers import MLP, refine, sine_embed
 
 
+def _attention(dense: bool, dim: int, nheads: int, dropout: float, n_levels: int, n_points: int) -> nn.Module:
+    """Dense multi-head attention (batch first) or multi-scale deformable attention."""
+    if dense:
+        return nn.MultiheadAttention(dim, nheads, dropout=dropout, batch_first=True)
+    return MSDeformAttn(dim, n_levels, nheads, n_points)
+
+
 class FFN(nn.Module):
     def __init__(self, dim: int, hidden: int, dropout: float):
         super().__init__()
@@ -32,10 +39,7 @@ class EncoderLayer(nn.Module):
     def __init__(self, dim, nheads, ffn, dropout, attention, n_levels, n_points):
         super().__init__()
         self.dense = attention == "dense"
-        if self.dense:
-            self.attn = nn.MultiheadAttention(dim, nheads, dropout=dropout, batch_first=True)
-        else:
-            self.attn = MSDeformAttn(dim, n_levels, nheads, n_points)
+        self.attn = _attention(self.dense, dim, nheads, dropout, n_levels, n_points)
         self.drop = nn.Dropout(dropout)
         self.norm = nn.LayerNorm(dim)
         self.ffn = FFN(dim, ffn, dropout)
@@ -63,10 +67,7 @@ class DecoderLayer(nn.Module):
         self.dense = attention == "dense"
         self.self_attn = nn.MultiheadAttention(dim, nheads, dropout=dropout, batch_first=True)
         self.norm1 = nn.LayerNorm(dim)
-        if self.dense:
-            self.cross_attn = nn.MultiheadAttention(dim, nheads, dropout=dropout, batch_first=True)
-        else:
-            self.cross_attn = MSDeformAttn(dim, n_levels, nheads, n_points)
+        self.cross_attn = _attention(self.dense, dim, nheads, dropout, n_levels, n_points)
         self.norm2 = nn.LayerNorm(dim)
         self.drop = nn.Dropout(dropout)
         self.ffn = FFN(dim, ffn, dropout)
