@@ -1,4 +1,4 @@
-"""The simulated experiments (experiments.py): dispatch, geometry of the executor, trials, results files."""
+"""The simulated experiments (experiments/adapgrasp_sim.py, adapgrasp_trials.py, policy/execution.py): dispatch, geometry of the executor, trials, results files."""
 import argparse
 import json
 
