@@ -27,6 +27,7 @@ from pathlib import Path
 
 from adapgrasp_lite.training import artifacts, results
 from adapgrasp_lite.experiments import clutter, adapgrasp_sim as experiments, reproduce
+from adapgrasp_lite.experiments.adapgrasp_trials import count_outcomes
 from adapgrasp_lite.util import fileio
 
 SUPPORTED, NOT_SUPPORTED, NOT_COMPARABLE = "supported", "not supported", "not comparable"
@@ -116,14 +117,9 @@ def _count_rows(t: dict, table: str, label: str, source: str, methods: dict) -> 
     return rows
 
 
-def _figure_counts(f: dict) -> dict[str, dict[str, int]]:
-    """{column: {outcome: count}} over every object of a Fig. 5 / Fig. 6 results dict."""
-    out = {c: {"success": 0, "damaged": 0, "unstable": 0, "no_grasp": 0, "trials": 0} for c in f["columns"]}
-    for r in f["trials"]:
-        col = r["label"].split("|", 1)[1]
-        out[col][r["outcome"]] += 1
-        out[col]["trials"] += 1
-    return out
+def _figure_counts(f: dict) -> dict[str, dict]:
+    """{column: `count_outcomes` of its trials} over every object of a Fig. 5 / Fig. 6 results dict."""
+    return {c: count_outcomes([r for r in f["trials"] if r["label"].split("|", 1)[1] == c]) for c in f["columns"]}
 
 
 def _figure_rows(f: dict, label: str, source: str) -> list[dict]:
@@ -177,11 +173,6 @@ def _fmt(v, unit=""):
     return "n/a" if v is None else f"{v:.1f}{unit}"
 
 
-def _mean(values):
-    vals = [float(v) for v in values if v is not None]
-    return sum(vals) / len(vals) if vals else None
-
-
 def _best_is_adapgrasp(res: dict | None, key: str, lower: bool) -> tuple[str, str]:
     if res is None:
         return NOT_COMPARABLE, "no results file"
@@ -201,7 +192,8 @@ def _dn_claim(t3: dict | None) -> tuple[str, str]:
     ev, ahead, compared = [], 0, 0
     for r in t3["rows"]:
         dn, no = r["dn"]["ours"]["gp"]["mean"], r["no_dn"]["ours"]["gp"]["mean"]
-        top1 = [_mean([run["metrics"].get("top1") for run in r[arm].get("runs", [])]) for arm in ("dn", "no_dn")]
+        top1 = [reproduce.summarize([run["metrics"]["top1"] for run in r[arm].get("runs", [])
+                                     if run["metrics"].get("top1") is not None])["mean"] for arm in ("dn", "no_dn")]
         ev.append(f"epoch {r['epoch']}: GP with {_fmt(dn)} vs without {_fmt(no)}, top-1 "
                   f"{_fmt(None if top1[0] is None else 100 * top1[0])} vs {_fmt(None if top1[1] is None else 100 * top1[1])}")
         if dn is None and no is None:

@@ -26,21 +26,15 @@ from __future__ import annotations
 
 import importlib
 import json
-import multiprocessing as mp
-import sys
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
 from adapgrasp_lite.training import artifacts, results
-from adapgrasp_lite.core import camera, profiles
+from adapgrasp_lite.core import profiles
 from adapgrasp_lite.util import errors
-from adapgrasp_lite.core import mechanics
-from adapgrasp_lite.policy.execution import (DEFAULT_THRESHOLD, RELATIVE, TOP_K, force_threshold, grasp_point,
-                                             gripper_limits)
-from adapgrasp_lite.experiments.detectors import trial_prediction
+from adapgrasp_lite.policy.execution import DEFAULT_THRESHOLD, RELATIVE, TOP_K, force_threshold
 from adapgrasp_lite.experiments.adapgrasp_trials import (ORACLE, TrialSpec, count_outcomes, make_scene,
                                                     oracle_prediction, run_trials)
 

@@ -18,7 +18,6 @@ from dataclasses import dataclass, field
 import numpy as np
 from adapgrasp_lite.sim.bullet import p
 import pybullet_data
-from adapgrasp_lite.policy import execution
 from adapgrasp_lite.experiments import detectors
 from adapgrasp_lite.experiments import adapgrasp_trials
 
@@ -195,7 +194,6 @@ def demo_scene(seed: int = 0, objects: int = 4, categories=None) -> dict:
     footprint stays 40 px inside the image, so every object can be seen and reached.
     """
     from adapgrasp_lite.core import camera
-    from adapgrasp_lite.core import catalogue as C
     from adapgrasp_lite.data.synth import scene as S
 
     rng = np.random.default_rng(seed)
@@ -275,7 +273,6 @@ def run_demo(model: str, seed: int = 0, objects: int = 4, max_grasps: int | None
     """
     from adapgrasp_lite.core import camera
     from adapgrasp_lite.policy import execution
-    from adapgrasp_lite.experiments import adapgrasp_sim as experiments
     from adapgrasp_lite.sim import physics as sim
 
     max_grasps = 2 * objects if max_grasps is None else max_grasps

@@ -86,7 +86,6 @@ def run_scene(seed: int, detector, depth_prioritization: bool, n_objects: int = 
     from adapgrasp_lite.policy.safety import GRASP, SafetyStrategy
 
     strategy = SafetyStrategy(safety_config(world_config, depth_prioritization))
-    from adapgrasp_lite.sim import physics as sim
 
     limits = execution.GripperLimits(min_width=0.0, max_width=mechanics.gripper_spec(gripper_config.kind).max_width)
     records, frames, failed = [], [], []

@@ -434,7 +434,6 @@ def example_predictions(profile: str, n_images: int = 3, seed: int = 0, threshol
 
     Returns (images [RGB uint8], ground truths [(K, 7)], {model: [prediction dicts]}).
     """
-    from adapgrasp_lite.data import datasets
     from adapgrasp_lite.training import evaluate
 
     data = artifacts.ensure_dataset(profile, progress=False)

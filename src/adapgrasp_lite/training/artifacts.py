@@ -13,7 +13,7 @@ from pathlib import Path
 from adapgrasp_lite.core import profiles
 # The project root and the code's commit live in `project` (the lowest layer); chapters and
 # commands reach them as `artifacts.home()` etc., as they reach every other shared artifact.
-from adapgrasp_lite.util.project import BUILD_OUTPUTS, git_commit, home, project_relative  # noqa: F401
+from adapgrasp_lite.util.project import git_commit, home, project_relative  # noqa: F401
 
 
 def dataset_dir(profile: str) -> Path:

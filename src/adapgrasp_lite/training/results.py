@@ -11,11 +11,10 @@ whichever experiment made it:
 """
 from __future__ import annotations
 
-import os
-from pathlib import Path
-
 import datetime as _dt
+import os
 import time
+from pathlib import Path
 
 from adapgrasp_lite.util import fileio, project
 from adapgrasp_lite.data import dataset_json
@@ -25,8 +24,6 @@ CHECKPOINT_SUFFIX = ".pt"
 
 def provenance(command: str, profile: str, seeds, data_dir=None, started: float | None = None) -> dict:
     """The block every results/*.json carries: how to regenerate each figure in it."""
-    from adapgrasp_lite.data import datasets  # torch-heavy: only when a dataset is described
-
     return {
         "command": command,
         "profile": profile,
@@ -49,6 +46,11 @@ def portable(obj):
     return obj
 
 
+def _on_disk(name: str) -> Path:
+    """A path as a results file writes it (absolute, or relative to the project) as a file on disk."""
+    return Path(name) if os.path.isabs(name) else project.home() / name
+
+
 def checkpoint_files(obj) -> list[str]:
     """Every string in `obj` that names an existing checkpoint file (suffix .pt), sorted, unique."""
     found: set[str] = set()
@@ -60,10 +62,8 @@ def checkpoint_files(obj) -> list[str]:
         elif isinstance(o, (list, tuple)):
             for v in o:
                 walk(v)
-        elif isinstance(o, str) and o.endswith(CHECKPOINT_SUFFIX):
-            p = Path(o) if os.path.isabs(o) else project.home() / o
-            if p.is_file():
-                found.add(o)
+        elif isinstance(o, str) and o.endswith(CHECKPOINT_SUFFIX) and _on_disk(o).is_file():
+            found.add(o)
 
     walk(obj)
     return sorted(found)
@@ -71,11 +71,7 @@ def checkpoint_files(obj) -> list[str]:
 
 def checkpoint_digests(obj) -> dict[str, str]:
     """{checkpoint path as written: SHA-256 of the file} for every checkpoint `obj` names."""
-    out = {}
-    for name in checkpoint_files(obj):
-        p = Path(name) if os.path.isabs(name) else project.home() / name
-        out[name] = fileio.sha256_file(p)
-    return out
+    return {name: fileio.sha256_file(_on_disk(name)) for name in checkpoint_files(obj)}
 
 
 def markdown_table(header, rows) -> str:

@@ -247,7 +247,6 @@ def run_settings(model: str, data, config="cpu", profile: str = "book", epochs: 
     preset, cfg = resolve_config(model, config)
     cfg = with_dn(model, cfg, dn)
     sched = schedule_for(model, preset, cfg)
-    from adapgrasp_lite.data import datasets
 
     return _jsonable({
         "model": model, "config": cfg, "preset": preset, "profile": profile, "epochs": epochs,

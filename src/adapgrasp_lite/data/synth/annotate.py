@@ -20,7 +20,6 @@ import math
 import numpy as np
 
 from adapgrasp_lite.core import camera, grasp as G
-from adapgrasp_lite.sim import physics as sim
 from adapgrasp_lite.core import mechanics
 
 CLEARANCE = 0.02          # w = local width + CLEARANCE (1 cm each side), m

@@ -32,8 +32,6 @@ from adapgrasp_lite.core import grasp as G
 from adapgrasp_lite.sim import physics as sim
 from adapgrasp_lite.data.synth import scene as S
 from adapgrasp_lite.core.catalogue import CATEGORY_NAMES, UNSEEN_IDS
-from adapgrasp_lite.data import formats
-from adapgrasp_lite.data import dataset_json
 
 SPLITS = ("train", "val", "test", "unseen")
 KINDS = ("img", "depth", "mask", "scene", "label")   # write order: the label last

@@ -12,7 +12,6 @@ from pathlib import Path
 
 from adapgrasp_lite.core import grasp as G
 from adapgrasp_lite.core.catalogue import CATEGORY_NAMES
-from adapgrasp_lite.data import scan
 
 SPLITS = ("train", "val", "test", "unseen")
 
