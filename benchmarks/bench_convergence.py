@@ -23,7 +23,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from adapgrasp_lite.training import artifacts, train
+from adapgrasp_lite.training import artifacts, results, train
 from adapgrasp_lite.models import checkpoint, registry
 from adapgrasp_lite.util import fileio
 
@@ -38,6 +38,17 @@ VARIANTS = {
                        "a stride-8 level with deformable attention (the paper's kind of encoder)"),
     "paper-schedule": ("adapgrasp", "cpu", {"lr": 1e-4, "lr_backbone": 1e-5, "batch_size": 16, "drop_at": 0.4},
                        "the paper's optimiser settings on the cpu model (from scratch)"),
+    # the recipe levers (models.adapgrasp.config.LEVERS; issue 18), without the lr drop (drop_at 1.0) so that
+    # a 30-epoch curve compares the levers and not the decay; "cpu-b4-nodrop" is their control
+    "cpu-b4-nodrop": ("adapgrasp", "cpu", {"drop_at": 1.0}, "the shipped recipe without its lr drop (control)"),
+    "qfl": ("adapgrasp", "cpu", {"drop_at": 1.0, "cls_target": "iou"},
+            "IoU-quality class targets with the quality focal loss"),
+    "o2m-enc3": ("adapgrasp", "cpu", {"drop_at": 1.0, "enc_repeat": 3},
+                 "one-to-many encoder matching, ground truth x3"),
+    "qfl-o2m-enc3": ("adapgrasp", "cpu", {"drop_at": 1.0, "cls_target": "iou", "enc_repeat": 3},
+                     "both levers"),
+    "qfl-o2m-enc5": ("adapgrasp", "cpu", {"drop_at": 1.0, "cls_target": "iou", "enc_repeat": 5},
+                     "both levers, ground truth x5 for the encoder"),
     "ggcnn": ("ggcnn", "cpu", {}, "GG-CNN-M"),
     "grcnn": ("grcnn", "cpu", {}, "GR-CNN-M"),
     "tfgrasp": ("tfgrasp", "cpu", {}, "TF-Grasp-M"),
@@ -55,10 +66,11 @@ def _train_one(job):
     import torch
 
     torch.set_num_threads(1)
-    name, data, out, epochs, seed = job
+    name, data, out, epochs, seed, eval_every = job
     model, cfg = recipe(name)
     t = time.time()
-    train.train(model, data, out, config=cfg, profile="book", epochs=epochs, seed=seed, progress=False)
+    train.train(model, data, out, config=cfg, profile="book", epochs=epochs, seed=seed, progress=False,
+                eval_every=eval_every)
     return name, time.time() - t
 
 
@@ -67,6 +79,7 @@ def main(argv=None) -> int:
     ap.add_argument("--variants", nargs="*", default=["cpu-b4", "cpu-b8"], choices=sorted(VARIANTS))
     ap.add_argument("--epochs", type=int, default=20)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--eval-every", type=int, default=1, help="val evaluation every N epochs (and at the end)")
     ap.add_argument("--data", default=None, help="dataset folder (default: the book profile's)")
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--runs", nargs="*", default=[], help="finished run folders to add as curves")
@@ -90,7 +103,7 @@ def main(argv=None) -> int:
     result = {"variants": {}, "runs": {}}
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(args.work) if args.work else Path(tmp)
-        jobs = [(n, data, work / n, args.epochs, args.seed) for n in args.variants]
+        jobs = [(n, data, work / n, args.epochs, args.seed, args.eval_every) for n in args.variants]
         if args.jobs > 1 and len(jobs) > 1:
             import multiprocessing as mp
 
@@ -109,7 +122,7 @@ def main(argv=None) -> int:
         result["runs"][str(r)] = {"settings": checkpoint.load_checkpoint(r / "checkpoint.pt")["settings"]["schedule"],
                                   "curve": train.learning_curve(r)}
     cmd = "benchmarks/bench_convergence.py " + " ".join(sys.argv[1:] if argv is None else argv)
-    result["provenance"] = artifacts.provenance(cmd, "book", [args.seed], data_dir=data, started=started)
+    result["provenance"] = results.provenance(cmd, "book", [args.seed], data_dir=data, started=started)
     fileio.write_json(out, result)
     print(f"wrote {out}")
     return 0

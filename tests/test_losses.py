@@ -81,3 +81,85 @@ def test_criterion_weights_and_empty_images():
     out["loss"].backward()
     assert torch.isfinite(grasps.grad).all() and grasps.grad[1].abs().sum() == 0  # empty image: no regression
     assert logits.grad[1].abs().sum() > 0                                         # but learns "no grasp"
+
+
+# --- the recipe levers (ModelConfig.LEVERS) ---------------------------------------------------
+
+def test_quality_focal_loss_by_hand():
+    from adapgrasp_lite.models.losses import quality_focal_loss
+
+    # x = 0, q = 0.6: BCE = -(0.6 ln 0.5 + 0.4 ln 0.5) = ln 2, |q - p|^2 = 0.01
+    x, q = torch.tensor([0.0, 0.0, 3.0]), torch.tensor([0.6, 0.0, 1.0])
+    p3 = 1 / (1 + math.exp(-3.0))
+    expect = [math.log(2) * 0.01, math.log(2) * 0.25, -math.log(p3) * (1 - p3) ** 2]
+    np.testing.assert_allclose(quality_focal_loss(x, q).numpy(), expect, rtol=1e-5)
+    # a score equal to its quality target costs nothing
+    assert quality_focal_loss(torch.logit(torch.tensor([0.3])), torch.tensor([0.3])).item() == pytest.approx(0, abs=1e-9)
+
+
+def test_matched_iou_is_the_rotated_iou_in_input_pixels():
+    shapely = pytest.importorskip("shapely.geometry")
+    from adapgrasp_lite.models.losses import matched_iou
+
+    h, w = 240, 320
+    px = np.array([[100, 80, 40, 20, 0.3, 30, 0.875], [200, 150, 60, 16, -1.0, 40, 0.375]])
+    py = px.copy()
+    py[:, 0] += 7
+    py[:, 4] += 0.2
+    iou = matched_iou(torch.tensor(grasp.to_normalized(px, w, h)), torch.tensor(grasp.to_normalized(py, w, h)), (h, w))
+    poly = lambda g: shapely.Polygon(grasp.to_corners(g[None])[0])
+    for k in range(2):
+        a, b = poly(px[k]), poly(py[k])
+        assert iou[k].item() == pytest.approx(a.intersection(b).area / a.union(b).area, rel=1e-6)
+    far = py.copy()
+    far[:, 0] += 200
+    assert matched_iou(torch.tensor(grasp.to_normalized(px, w, h)),
+                       torch.tensor(grasp.to_normalized(far, w, h)), (h, w)).tolist() == [0.01, 0.01]
+
+
+def test_levers_are_off_by_default_and_left_out_of_the_stored_config():
+    from adapgrasp_lite.models.adapgrasp.config import LEVERS
+
+    cfg = ModelConfig.preset("cpu")
+    assert not set(LEVERS) & set(cfg.to_dict())              # the shipped runs' settings are unchanged
+    on = cfg.replace(cls_target="iou", enc_repeat=3)
+    assert on.to_dict()["cls_target"] == "iou" and on.to_dict()["enc_repeat"] == 3
+    assert ModelConfig.from_dict(on.to_dict()) == on
+    with pytest.raises(ValueError, match="cls_target"):
+        cfg.replace(cls_target="soft")
+    with pytest.raises(ValueError, match="enc_repeat"):
+        cfg.replace(enc_repeat=0)
+
+
+def _criterion_inputs(seed=0):
+    g = torch.Generator().manual_seed(seed)
+    logits = torch.randn(1, 12, 23, generator=g)
+    grasps = torch.rand(1, 12, 7, generator=g) * 0.5 + 0.25
+    targets = [{"labels": torch.tensor([3, 5]), "grasps": torch.rand(2, 7, generator=g) * 0.5 + 0.25}]
+    return logits, grasps, targets
+
+
+def test_one_to_many_encoder_matching_gives_each_grasp_k_proposals():
+    cfg = ModelConfig.preset("cpu")
+    logits, grasps, targets = _criterion_inputs()
+    outputs = {"logits": logits, "grasps": grasps, "aux": [], "enc": {"logits": logits, "grasps": grasps}}
+    one = SetCriterion(cfg)(outputs, targets)
+    many = SetCriterion(cfg.replace(enc_repeat=3))(outputs, targets)
+    assert many["loss_query"] == one["loss_query"]            # the decoder stays one-to-one
+    assert many["loss_enc"] != one["loss_enc"]
+    # by hand: the encoder part against the ground truth repeated 3 times
+    crit = SetCriterion(cfg)
+    rep = [{"labels": targets[0]["labels"].repeat(3), "grasps": targets[0]["grasps"].repeat(3, 1)}]
+    idx = crit.matcher(logits, grasps, rep)
+    assert len(idx[0][0]) == 6 and len(set(idx[0][0].tolist())) == 6   # six distinct proposals
+    assert many["loss_enc"].item() == pytest.approx(crit.part(logits, grasps, rep, idx)[0].item(), rel=1e-6)
+
+
+def test_quality_targets_change_only_the_class_term():
+    cfg = ModelConfig.preset("cpu")
+    logits, grasps, targets = _criterion_inputs(1)
+    outputs = {"logits": logits, "grasps": grasps, "aux": [], "enc": None}
+    one, q = SetCriterion(cfg)(outputs, targets), SetCriterion(cfg.replace(cls_target="iou"))(outputs, targets)
+    for k in ("box", "angle", "fgw", "gaw"):
+        assert q[f"loss_{k}"] == one[f"loss_{k}"]
+    assert q["loss_cls"] != one["loss_cls"]

@@ -16,10 +16,12 @@ layer. Weights (DESIGN.md): focal 3, box 5, angle 3, FGW 10, GAW 5.
 """
 from __future__ import annotations
 
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import nn
 
+from adapgrasp_lite.core import geometry, grasp as grasp_mod
 from adapgrasp_lite.models.matching import HungarianMatcher
 
 TERMS = ("cls", "box", "angle", "fgw", "gaw")
@@ -39,6 +41,32 @@ def sigmoid_focal_loss(logits, targets, alpha: float = 0.25, gamma: float = 2.0)
     return alpha_t * (1 - p_t) ** gamma * ce
 
 
+def quality_focal_loss(logits, quality, beta: float = 2.0):
+    """Element-wise quality focal loss (Li et al., GFL 2020), same shape as `logits`.
+
+    QFL = BCE(logit, q) |q - sigmoid(logit)|^beta with soft targets q in [0, 1] (0 for every
+    unmatched query and class): a matched query learns to score its own localisation quality.
+    """
+    p = torch.sigmoid(logits)
+    return F.binary_cross_entropy_with_logits(logits, quality, reduction="none") * (quality - p).abs().pow(beta)
+
+
+def matched_iou(pred, target, input_size) -> torch.Tensor:
+    """Rotated IoU of each matched pair, detached: pred, target (P, 7) normalised -> (P,) in [0.01, 1].
+
+    Computed in input pixels (`input_size` = (H, W)) by the exact `geometry.rotated_iou`; the floor
+    of 0.01 keeps a matched query's target positive.
+    """
+    if len(pred) == 0:
+        return pred.new_zeros((0,))
+    h, w = (float(v) for v in input_size)
+    a = grasp_mod.from_normalized(pred.detach().double().cpu().numpy(), w, h)
+    b = grasp_mod.from_normalized(target.detach().double().cpu().numpy(), w, h)
+    a[:, 2:4] = np.maximum(a[:, 2:4], 1e-3)  # a collapsed prediction overlaps nothing, not an error
+    iou = np.diagonal(geometry.rotated_iou(a[:, :5], b[:, :5])) if len(a) else np.zeros(0)
+    return torch.as_tensor(np.clip(iou, 0.01, 1.0), dtype=pred.dtype, device=pred.device)
+
+
 def angle_loss(pred, target):
     """Eq. (6) on normalised angles: d = |pred - target| (taken modulo 1), min(d, 1 - d)."""
     d = torch.remainder((pred - target).abs(), 1.0)
@@ -50,16 +78,21 @@ def naive_angle_loss(pred, target):
     return (pred - target).abs()
 
 
-def image_terms(logits, grasps, labels, tgt_grasps, pred_idx, tgt_idx, norm, alpha, gamma):
+def image_terms(logits, grasps, labels, tgt_grasps, pred_idx, tgt_idx, norm, alpha, gamma, quality=None,
+                beta: float = 2.0):
     """The five unweighted loss terms of one image, each divided by `norm`.
 
     logits (Q, C), grasps (Q, 7); labels (K,), tgt_grasps (K, 7); pred_idx, tgt_idx (P,).
+    `quality` (P,) switches the class term from the focal loss on one-hot targets to the quality
+    focal loss with those targets (the `cls_target="iou"` lever).
     """
-    onehot = torch.zeros_like(logits)
-    if len(pred_idx):
-        onehot[pred_idx, labels[tgt_idx]] = 1.0
-    out = {"cls": sigmoid_focal_loss(logits, onehot, alpha, gamma).sum() / norm}
     p, t = grasps[pred_idx], tgt_grasps[tgt_idx]
+    target = torch.zeros_like(logits)
+    if len(pred_idx):
+        target[pred_idx, labels[tgt_idx]] = 1.0 if quality is None else quality
+    cls = sigmoid_focal_loss(logits, target, alpha, gamma) if quality is None else \
+        quality_focal_loss(logits, target, beta)
+    out = {"cls": cls.sum() / norm}
     out["box"] = (p[:, :4] - t[:, :4]).abs().sum() / norm
     out["fgw"] = (p[:, 4] - t[:, 4]).abs().sum() / norm
     out["angle"] = angle_loss(p[:, 5], t[:, 5]).sum() / norm
@@ -86,6 +119,8 @@ class SetCriterion(nn.Module):
         self.weights = {"cls": c.loss_cls, "box": c.loss_box, "angle": c.loss_angle, "fgw": c.loss_fgw,
                         "gaw": c.loss_gaw}
         self.alpha, self.gamma = c.focal_alpha, c.focal_gamma
+        self.quality_targets, self.beta = c.cls_target == "iou", c.qfl_beta
+        self.enc_repeat, self.input_size = int(c.enc_repeat), tuple(c.input_size)
 
     def part(self, logits, grasps, targets, indices):
         """Mean over images of the per-image terms (Eqs. 2-4); returns (weighted sum, terms)."""
@@ -94,7 +129,9 @@ class SetCriterion(nn.Module):
             pi, ti = indices[b]
             pi, ti = pi.to(logits.device), ti.to(logits.device)
             norm = max(len(ti), 1)
-            it = image_terms(logits[b], grasps[b], t["labels"], t["grasps"], pi, ti, norm, self.alpha, self.gamma)
+            q = matched_iou(grasps[b][pi], t["grasps"][ti], self.input_size) if self.quality_targets else None
+            it = image_terms(logits[b], grasps[b], t["labels"], t["grasps"], pi, ti, norm, self.alpha, self.gamma,
+                             quality=q, beta=self.beta)
             for k in TERMS:
                 terms[k] = terms[k] + it[k]
         n = max(len(targets), 1)
@@ -115,8 +152,11 @@ class SetCriterion(nn.Module):
         enc = total.new_zeros(())
         if outputs.get("enc") is not None:
             e = outputs["enc"]
-            idx = self.matcher(e["logits"], e["grasps"], targets)
-            enc = self.part(e["logits"], e["grasps"], targets, idx)[0]
+            many = targets if self.enc_repeat == 1 else [
+                {**t, "labels": t["labels"].repeat(self.enc_repeat), "grasps": t["grasps"].repeat(self.enc_repeat, 1)}
+                for t in targets]
+            idx = self.matcher(e["logits"], e["grasps"], many)
+            enc = self.part(e["logits"], e["grasps"], many, idx)[0]
         losses["loss_enc"] = enc.detach()
         dn = total.new_zeros(())
         if outputs.get("dn"):

@@ -49,6 +49,10 @@ class ModelConfig:
     cost_fgw: float = 10.0
     cost_gaw: float = 5.0
     cost_angle: float = 3.0
+    # recipe levers (issue 18), off by default; see LEVERS
+    cls_target: str = "onehot"              # "onehot" (focal loss) | "iou" (quality focal loss, GFL)
+    qfl_beta: float = 2.0                   # QFL's modulating exponent |q - p|^beta
+    enc_repeat: int = 1                     # one-to-many encoder matching: each GT repeated k times
 
     def __post_init__(self):
         for name in ("input_size", "backbone_layers", "backbone_widths", "feature_strides"):
@@ -69,15 +73,21 @@ class ModelConfig:
             raise ValueError(f"ModelConfig.hidden_dim ({self.hidden_dim}) must divide by nheads ({self.nheads}) and 4")
         if self.num_queries < 1 or self.num_classes < 1:
             raise ValueError("ModelConfig.num_queries and num_classes must be >= 1")
+        if self.cls_target not in ("onehot", "iou"):
+            raise ValueError(f"ModelConfig.cls_target must be 'onehot' or 'iou', got {self.cls_target!r}")
+        if int(self.enc_repeat) != self.enc_repeat or self.enc_repeat < 1:
+            raise ValueError(f"ModelConfig.enc_repeat must be an integer >= 1, got {self.enc_repeat!r}")
 
     @property
     def num_levels(self) -> int:
         return len(self.feature_strides)
 
     def to_dict(self) -> dict:
-        """Plain JSON-able dict (tuples become lists)."""
+        """Plain JSON-able dict (tuples become lists). A lever (LEVERS) at its default is left out,
+        so that the settings of runs made before the lever existed stay what they were."""
         d = asdict(self)
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()
+                if not (k in LEVERS and v == LEVERS[k])}
 
     @classmethod
     def from_dict(cls, d: dict) -> "ModelConfig":
@@ -99,6 +109,16 @@ class ModelConfig:
 
     def replace(self, **overrides) -> "ModelConfig":
         return replace(self, **overrides)
+
+
+# Training-recipe levers and their defaults (off): the loss changes of the recipe search of the
+# chapter "Training on a CPU". None changes inference or the state dict.
+#   cls_target="iou"  a matched query's class target is the detached rotated IoU of its grasp with its
+#                     ground truth (input pixels, clamped to [0.01, 1]), and the class term is the quality
+#                     focal loss BCE(logit, q) |q - sigmoid(logit)|^qfl_beta (Li et al., GFL, 2020)
+#   enc_repeat=k      the encoder proposals are matched to each image's ground truth repeated k times, so
+#                     up to k proposals learn each grasp (one-to-many, as H-DETR / Group-DETR; training only)
+LEVERS = {"cls_target": "onehot", "qfl_beta": 2.0, "enc_repeat": 1}
 
 
 PRESETS = {
