@@ -172,8 +172,40 @@ def test_book_run_matches_the_code(model, tag, opts, book_data):
     assert record["threads"] >= 1 and record["train_time_s"] > 0
 
 
+def _run_record(model, tag):
+    return json.loads((artifacts.run_dir(model, "book", tag) / "run.json").read_text())
+
+
+@pytest.mark.parametrize("model,tag,opts", BOOK_RUNS, ids=[m + t for m, t, _ in BOOK_RUNS])
+def test_book_run_float64_replay_repeats_on_any_cpu(model, tag, opts, book_data):
+    """The proof that holds on every CPU: the first steps replayed in float64 give the recorded
+    losses to REPLAY_RTOL (1e-10; two kernel sets measured 4e-15 apart, a changed loss weight or
+    data order moves them by 1e-3 and more)."""
+    recorded = _run_record(model, tag)["replay_float64"]["losses"]
+    assert len(recorded) == train.STEP_LOSSES
+    assert artifacts.replay_float64(artifacts.run_dir(model, "book", tag)) == pytest.approx(
+        recorded, rel=artifacts.REPLAY_RTOL)
+
+
+@pytest.mark.parametrize("model,tag,opts", BOOK_RUNS, ids=[m + t for m, t, _ in BOOK_RUNS])
+def test_book_run_float64_replay_is_the_float32_run(model, tag, opts):
+    """The replay and the float32 training describe the same run: equal first losses to float32
+    resolution, and the later ones within the drift of float32 round-off (measured <= 0.6 %)."""
+    rec = _run_record(model, tag)
+    f32 = checkpoint.load_checkpoint(artifacts.run_dir(model, "book", tag) / "checkpoint.pt")["history"][0]["step_losses"]
+    f64 = rec["replay_float64"]["losses"]
+    assert f64[0] == pytest.approx(f32[0], rel=artifacts.LINK_STEP0_RTOL)
+    assert f64 == pytest.approx(f32, rel=artifacts.LINK_RTOL)
+    assert rec["kernels"]["cpu"] == rec["machine"]["cpu"]
+
+
 @pytest.mark.parametrize("model,tag,opts", BOOK_RUNS, ids=[m + t for m, t, _ in BOOK_RUNS])
 def test_book_run_first_steps_retrain_to_the_recorded_losses(model, tag, opts, book_data, tmp_path):
+    """The exact float32 proof, on a machine with the kernels the run was trained with."""
+    same, why = artifacts.same_kernels(_run_record(model, tag)["kernels"])
+    if not same:
+        pytest.skip(f"float32 steps repeat only on the training machine's kernels ({why}); "
+                    f"the float64 replay test covers this machine")
     ck = checkpoint.load_checkpoint(artifacts.run_dir(model, "book", tag) / "checkpoint.pt")
     recorded = ck["history"][0]["step_losses"]
     assert len(recorded) == train.STEP_LOSSES

@@ -136,8 +136,11 @@ def evaluate(predictions, ground_truths, threshold: float = 0.5) -> dict:
     """GP, recall, FW-MAE, FW-MRE and top-1 over a set of images.
 
     Returns a dict with gp, recall, fw_mae (px), fw_mre, top1 (fractions, see the module
-    docstring; nan where undefined) and the counts n_images, n_pred (all predictions),
-    n_kept (score >= threshold), n_correct (GP-correct kept predictions), n_gt.
+    docstring; nan where undefined), the counts n_images, n_pred (all predictions),
+    n_kept (score >= threshold), n_correct (GP-correct kept predictions), n_gt, n_covered
+    (ground truths some kept prediction passes the rectangle metric on; recall = n_covered / n_gt),
+    and fw_mae_std (px), fw_mre_std: the sample standard deviations (ddof=1) of the errors whose
+    means are FW-MAE and FW-MRE (nan for fewer than two), for their confidence intervals.
     """
     preds, gts = _check(predictions, ground_truths)
     n_pred = n_kept = n_correct = n_gt = n_covered = 0
@@ -169,6 +172,9 @@ def evaluate(predictions, ground_truths, threshold: float = 0.5) -> dict:
         "n_kept": n_kept,
         "n_correct": n_correct,
         "n_gt": n_gt,
+        "n_covered": n_covered,
+        "fw_mae_std": float(abs_err.std(ddof=1)) if len(abs_err) > 1 else float("nan"),
+        "fw_mre_std": float(rel_err.std(ddof=1)) if len(rel_err) > 1 else float("nan"),
     }
 
 

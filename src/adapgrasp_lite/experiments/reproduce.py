@@ -38,6 +38,9 @@ TABLES = ("table1", "table2", "table3")
 # The rows of the paper's Tables I and II, in its order (the baselines first).
 TABLE_ORDER = ("ggcnn", "grcnn", "tfgrasp", "adapgrasp")
 # metric key -> (column title, factor from the metrics' units to the table's, unit)
+# The counts and spreads of `metrics.evaluate` each run keeps, from which the report computes
+# 95 % intervals (a Wilson interval for GP and recall, a t interval for FW-MAE and FW-MRE).
+COUNTS = ("n_kept", "n_correct", "n_gt", "n_covered", "fw_mae_std", "fw_mre_std")
 COLUMNS = {"fw_mae": ("FW-MAE (pixel)", 1.0, "px"), "fw_mre": ("FW-MRE (%)", 100.0, "%"),
            "gp": ("GP (%)", 100.0, "%"), "recall": ("recall (%)", 100.0, "%"), "top1": ("top-1 (%)", 100.0, "%")}
 TABLE_METRICS = {"table1": ("fw_mae", "fw_mre"), "table2": ("gp", "recall"), "table3": ("fw_mre", "gp")}
@@ -227,6 +230,7 @@ def build_table12(table: str, metrics: dict, profile: str, seeds, started: float
                      "paper": {k: PAPER[table].get(m, {}).get(k) for k in keys},
                      "runs": [{"seed": r["seed"], "checkpoint": r["checkpoint"], "epoch": r["epoch"],
                                "images": r.get("images"), "metrics": {k: r.get(k) for k in COLUMNS},
+                               "counts": {k: r.get(k) for k in COUNTS},
                                **({"pr_curve": r["pr_curve"]} if table == "table2" and "pr_curve" in r else {})}
                               for r in per_seed]})
     return {"table": table, "title": TITLES[table], "profile": profile, "seeds": list(seeds),
@@ -247,7 +251,8 @@ def build_table3(ablation: dict, profile: str, seeds, started: float) -> dict:
             row[arm] = {"ours": {k: summarize([_in_units(x, k) for x in r["per_seed"]]) for k in keys},
                         "paper": dict(PAPER["table3"].get(pe, {}).get(arm, {})),
                         "runs": [{"seed": x["seed"], "checkpoint": x["checkpoint"], "epoch": x["epoch"],
-                                  "metrics": {k: x.get(k) for k in COLUMNS}} for x in r["per_seed"]]}
+                                  "metrics": {k: x.get(k) for k in COLUMNS},
+                                  "counts": {k: x.get(k) for k in COUNTS}} for x in r["per_seed"]]}
         rows.append(row)
     return {"table": "table3", "title": TITLES["table3"], "profile": profile, "seeds": list(seeds),
             "units": {k: COLUMNS[k][2] for k in keys}, "split": "test", "threshold": 0.5,

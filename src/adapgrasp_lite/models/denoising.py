@@ -73,8 +73,8 @@ def _uniform(shape, lo, hi, generator, device):
     return lo + (hi - lo) * torch.rand(shape, generator=generator, device=device)
 
 
-def _sign(shape, generator, device):
-    return torch.randint(0, 2, shape, generator=generator, device=device).float() * 2 - 1
+def _sign(shape, generator, device, dtype=torch.float32):
+    return torch.randint(0, 2, shape, generator=generator, device=device).to(dtype) * 2 - 1
 
 
 def noise_grasps(grasps, negative, box_noise_scale=0.4, angle_deg=30.0, gaw_noise=0.125, generator=None):
@@ -86,23 +86,23 @@ def noise_grasps(grasps, negative, box_noise_scale=0.4, angle_deg=30.0, gaw_nois
     """
     g = grasps
     n, dev = g.shape[0], g.device
-    neg = negative.to(dev)[:, None].float()
+    neg = negative.to(dev)[:, None].to(g.dtype)
     out = g.clone()
     # box and fgw: |noise| / bound in [0, 1) for positives, [1, 2) for negatives
     r = _uniform((n, 5), 0.0, 1.0, generator, dev) + neg
     bound = box_noise_scale * 0.5 * torch.stack([g[:, 2], g[:, 3], g[:, 2], g[:, 3], g[:, 4]], 1)
-    out[:, :5] = g[:, :5] + _sign((n, 5), generator, dev) * r * bound
+    out[:, :5] = g[:, :5] + _sign((n, 5), generator, dev, g.dtype) * r * bound
     out[:, :5] = out[:, :5].clamp(1e-4, 1.0)
     # angle, normalised (1 = 180 deg): positive |d| in [0, a), negative in [a, 0.5]
     a = angle_deg / 180.0
     isneg = neg[:, 0]
     lo, hi = isneg * a, a + isneg * (0.5 - a)
     mag = lo + (hi - lo) * _uniform((n,), 0.0, 1.0, generator, dev)
-    out[:, ANGLE] = torch.remainder(g[:, ANGLE] + _sign((n,), generator, dev) * mag, 1.0)
+    out[:, ANGLE] = torch.remainder(g[:, ANGLE] + _sign((n,), generator, dev, g.dtype) * mag, 1.0)
     # gaw: positive |d| in [0, q), negative in [q, 3 q), signed so as to stay inside [0, 1]
     q = gaw_noise
     mag = q * (1 + isneg) * _uniform((n,), 0.0, 1.0, generator, dev) + isneg * q
-    s = _sign((n,), generator, dev)
+    s = _sign((n,), generator, dev, g.dtype)
     s = torch.where(g[:, 6] + mag > 1.0, -torch.ones_like(s), torch.where(g[:, 6] - mag < 0.0, torch.ones_like(s), s))
     out[:, 6] = (g[:, 6] + s * mag).clamp(0.0, 1.0)
     return out
@@ -131,7 +131,7 @@ def build_dn_queries(targets, num_queries: int, num_classes: int, dn_number: int
     dev = targets[0]["grasps"].device
     pad = 2 * groups * max_gt
     labels = torch.full((b, pad), num_classes, dtype=torch.int64, device=dev)
-    refs = torch.full((b, pad, 7), 0.5, dtype=torch.float32, device=dev)
+    refs = torch.full((b, pad, 7), 0.5, dtype=targets[0]["grasps"].dtype, device=dev)
     pos_idx, neg_idx = [], []
     for i, t in enumerate(targets):
         k = counts[i]
@@ -142,7 +142,7 @@ def build_dn_queries(targets, num_queries: int, num_classes: int, dn_number: int
         neg_idx.append(neg)
         if k == 0:
             continue
-        gt = t["grasps"].float().repeat(groups, 1)
+        gt = t["grasps"].to(refs.dtype).repeat(groups, 1)
         lab = t["labels"].long().repeat(groups)
         both = torch.cat([gt, gt])
         negative = torch.cat([torch.zeros(len(gt), dtype=torch.bool, device=dev),

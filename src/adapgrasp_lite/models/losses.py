@@ -67,9 +67,24 @@ def matched_iou(pred, target, input_size) -> torch.Tensor:
     return torch.as_tensor(np.clip(iou, 0.01, 1.0), dtype=pred.dtype, device=pred.device)
 
 
+# A prediction within TIE of its target counts as equal to it (value and gradient 0). At the first
+# step the encoder proposals are their anchors, and an anchor can equal a ground-truth value exactly
+# (the anchor height 0.025 is a 12-pixel jaw of a 480-pixel image); sigmoid(logit(0.025)) is then
+# 0.025 plus or minus an ulp, depending on the CPU's vector kernels, and |p - t| would send a
+# gradient of +1 or -1 by chance. In float32 no two different normalised values are this close,
+# so float32 training is unchanged; a float64 replay no longer depends on the CPU.
+TIE = 1e-12
+
+
+def l1(diff):
+    """|diff| element-wise, with differences below TIE counted as 0."""
+    d = diff.abs()
+    return torch.where(d < TIE, torch.zeros_like(d), d)
+
+
 def angle_loss(pred, target):
     """Eq. (6) on normalised angles: d = |pred - target| (taken modulo 1), min(d, 1 - d)."""
-    d = torch.remainder((pred - target).abs(), 1.0)
+    d = torch.remainder(l1(pred - target), 1.0)
     return torch.where(d <= 0.5, d, 1.0 - d)
 
 
@@ -93,10 +108,10 @@ def image_terms(logits, grasps, labels, tgt_grasps, pred_idx, tgt_idx, norm, alp
     cls = sigmoid_focal_loss(logits, target, alpha, gamma) if quality is None else \
         quality_focal_loss(logits, target, beta)
     out = {"cls": cls.sum() / norm}
-    out["box"] = (p[:, :4] - t[:, :4]).abs().sum() / norm
-    out["fgw"] = (p[:, 4] - t[:, 4]).abs().sum() / norm
+    out["box"] = l1(p[:, :4] - t[:, :4]).sum() / norm
+    out["fgw"] = l1(p[:, 4] - t[:, 4]).sum() / norm
     out["angle"] = angle_loss(p[:, 5], t[:, 5]).sum() / norm
-    out["gaw"] = (p[:, 6] - t[:, 6]).abs().sum() / norm
+    out["gaw"] = l1(p[:, 6] - t[:, 6]).sum() / norm
     return out
 
 

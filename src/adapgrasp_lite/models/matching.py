@@ -17,6 +17,10 @@ import torch
 from scipy.optimize import linear_sum_assignment
 from torch import nn
 
+# The grid float64 costs are rounded to before the assignment (`HungarianMatcher`): far above
+# float64 round-off of costs of order 1-100, far below any difference that matters.
+TIE_GRID = 1e-9
+
 
 def periodic_distance(a, b):
     """Distance between normalised angles on the circle of circumference 1, in [0, 0.5]."""
@@ -68,9 +72,18 @@ class HungarianMatcher(nn.Module):
                 e = torch.zeros(0, dtype=torch.int64)
                 out.append((e, e.clone()))
                 continue
-            c, _ = cost_matrix(logits[b].float(), grasps[b].float(), t["labels"].long(), t["grasps"].float(),
+            dt = torch.promote_types(logits.dtype, torch.float32)  # float32, or float64 in a float64 replay
+            c, _ = cost_matrix(logits[b].to(dt), grasps[b].to(dt), t["labels"].long(), t["grasps"].to(dt),
                                self.weights, self.alpha, self.gamma)
-            i, j = linear_sum_assignment(c.cpu().numpy())
+            c = c.cpu().numpy()
+            if dt == torch.float64:
+                # A float64 replay (train's replay_dtype): at the first steps, anchors on a grid lie at
+                # exactly equal distances from a ground truth, and their costs then differ only by
+                # round-off (1e-16), whose sign depends on the CPU's kernels. On a grid of TIE_GRID such
+                # ties are exact, and the assignment of equal costs is the same on every CPU. float32
+                # costs are left as they are (the shipped float32 runs were matched on them).
+                c = np.round(c / TIE_GRID) * TIE_GRID
+            i, j = linear_sum_assignment(c)
             out.append((torch.as_tensor(i, dtype=torch.int64), torch.as_tensor(j, dtype=torch.int64)))
         return out
 

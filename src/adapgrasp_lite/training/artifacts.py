@@ -127,6 +127,74 @@ def _metric_gap(a: dict, b: dict) -> float:
     return max(gaps, default=0.0)
 
 
+# --- the proof that a shipped run comes from this code, on any CPU ----------------------------
+#
+# A run's first optimiser steps are recorded twice: in float32 as trained (the first log row's
+# "step_losses"), which another CPU cannot repeat bit for bit, and as a float64 replay of the same
+# steps (same seed, data order, flips and noise; initial weights by `numerics.portable_init`), which
+# every x86 CPU repeats to ~1e-15 (measured under the emulated second kernel set). `run.json` keeps
+# the replay and the kernel fingerprint of the machine that trained (`numerics.kernel_fingerprint`).
+REPLAY_RTOL = 1e-10      # a replay on any CPU against the recorded one (measured: <= 4e-15)
+LINK_STEP0_RTOL = 1e-6   # the replay's first loss against the float32 run's (float32 resolution)
+LINK_RTOL = 0.05         # its 32 losses against the float32 ones (measured: <= 0.6 %, float32 drift)
+
+
+def replay_float64(run) -> list[float]:
+    """The float64 replay of the first `train.STEP_LOSSES` steps of the run folder `run`, from the
+    settings its checkpoint records; the loss of each step."""
+    import torch
+
+    from adapgrasp_lite.models import checkpoint
+    from adapgrasp_lite.training import train
+
+    s = checkpoint.load_checkpoint(Path(run) / "checkpoint.pt")["settings"]
+    steps = len(checkpoint.load_checkpoint(Path(run) / "checkpoint.pt")["history"][0]["step_losses"])
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        row = train.train(s["model"], dataset_dir(s["profile"]), Path(run) / ".replay",
+                          config={**s["config"], "preset": s["preset"]},
+                          profile=s["profile"], epochs=s["epochs"], seed=s["seed"], dn=s["dn"], fgw_gaw=s["fgw_gaw"],
+                          progress=False, max_steps=steps, replay_dtype="float64")
+    finally:
+        torch.set_num_threads(before)
+    return row["step_losses"]
+
+
+def record_replay(run, trained_on: dict | None = None) -> dict:
+    """Add the float64 replay (`replay_float64`) and the training machine's kernel fingerprint to
+    `run/run.json`; returns the record. `trained_on` is the fingerprint of the machine that trained
+    (default: this one); fields it lacks are None (not recorded)."""
+    import json
+
+    from adapgrasp_lite.models import numerics
+    from adapgrasp_lite.util import fileio
+
+    run = Path(run)
+    record = json.loads((run / "run.json").read_text())
+    here = numerics.kernel_fingerprint()
+    trained = {k: (trained_on or here).get(k) for k in here}
+    record["kernels"] = trained
+    record["replay_float64"] = {"losses": replay_float64(run), "recorded_on": here, "git_commit": git_commit()}
+    fileio.write_json(run / "run.json", record)
+    return record
+
+
+def same_kernels(recorded: dict) -> tuple[bool, str]:
+    """(True, "") when this machine's kernel fingerprint equals `recorded` (a run's "kernels") in
+    every field it records, else (False, the first difference). A fingerprint recording no CPU
+    never matches."""
+    from adapgrasp_lite.models import numerics
+
+    here = numerics.kernel_fingerprint()
+    if not recorded or not recorded.get("cpu"):
+        return False, "the run records no CPU"
+    for k, v in recorded.items():
+        if v is not None and here.get(k) != v:
+            return False, f"{k}: trained on {v!r}, this machine {here.get(k)!r}"
+    return True, ""
+
+
 def ship_run(run: Path, data, threads: int = 1, wall_s: float | None = None, keep_snapshots=None) -> dict:
     """Turn a finished run folder into what the repository ships; returns its run.json record.
 
@@ -136,7 +204,8 @@ def ship_run(run: Path, data, threads: int = 1, wall_s: float | None = None, kee
     precision, with the measured gap recorded. Snapshots are kept only when `keep_snapshots`
     (default: the run folder's name is one of SNAPSHOT_RUNS), and never the last one, which holds
     the final weights again. `run.json` records the machine, threads, training time,
-    the commit and, per file, the precision, the measured metric gap and the weights' SHA-256
+    the commit, the kernel fingerprint and the float64 replay of the first steps (`record_replay`)
+    and, per file, the precision, the measured metric gap and the weights' SHA-256
     (`checkpoint.weights_sha256`; `checkpoint.load_checkpoint` checks it, which covers the checkpoints
     shipped before checkpoints carried their own digest).
     """
@@ -199,7 +268,7 @@ def ship_run(run: Path, data, threads: int = 1, wall_s: float | None = None, kee
     from adapgrasp_lite.util import fileio
 
     fileio.write_json(run / "run.json", record)
-    return record
+    return record_replay(run)
 
 
 # Run-folder tags of the ablation arms, shared by `reproduce`, `experiments` and `prepare`.

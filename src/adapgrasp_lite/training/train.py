@@ -51,6 +51,8 @@ from adapgrasp_lite.data import dataset_json
 # ("step_losses"): a test retrains those steps from the recorded seed and compares, the proof
 # that a shipped checkpoint comes from this code.
 STEP_LOSSES = 32
+# The dtypes the first steps can be replayed in (`train(..., max_steps=N, replay_dtype=...)`).
+REPLAY_DTYPES = {"float32": torch.float32, "float64": torch.float64}
 
 # Snapshot epochs for the Table III ablation: the paper evaluates at 10, 20, 30, 40, 50 of 50.
 SNAPSHOT_FRACTIONS = (0.2, 0.4, 0.6, 0.8, 1.0)
@@ -281,7 +283,7 @@ def _other_run_error(out: Path, final: Path, what: str) -> CheckpointError:
 def train(model: str = "adapgrasp", data=None, out=None, config="cpu", profile: str = "book",
           epochs: int | None = None, seed: int = 0, resume: bool = False, dn: bool = True,
           fgw_gaw: bool = True, progress: bool = True, eval_every: int = 1, max_steps: int | None = None,
-          force: bool = False, replace_other: bool = False):
+          force: bool = False, replace_other: bool = False, replay_dtype: str = "float32"):
     """Train `model` on the dataset folder `data` into the run folder `out`; return the final checkpoint.
 
     `config` is a preset name ("cpu" | "paper"), a config dict or a JSON file; `profile` sets the
@@ -299,7 +301,9 @@ def train(model: str = "adapgrasp", data=None, out=None, config="cpu", profile: 
 
     `max_steps=N` (the reproducibility check of shipped runs) trains only the first N optimiser
     steps of epoch 1 in memory, writes nothing, and returns that epoch's log row, whose
-    "step_losses" are the losses of those steps.
+    "step_losses" are the losses of those steps. With `replay_dtype="float64"` (only with
+    `max_steps`) those steps run in float64, from the same initial weights, data and noise: the
+    float64 replay that `artifacts.replay_float64` records and checks on any CPU.
     """
     from adapgrasp_lite.data import datasets
 
@@ -311,13 +315,17 @@ def train(model: str = "adapgrasp", data=None, out=None, config="cpu", profile: 
                                 else f"dataset folder {data} is not a folder")
     if max_steps is not None and max_steps < 1:
         raise ValueError(f"max_steps must be >= 1, got {max_steps}")
+    if replay_dtype not in REPLAY_DTYPES:
+        raise ValueError(f"replay_dtype must be one of {', '.join(REPLAY_DTYPES)}, got {replay_dtype!r}")
+    if replay_dtype != "float32" and max_steps is None:
+        raise ValueError("replay_dtype='float64' replays the first steps only: it needs max_steps")
     dataset_json.require_complete(data)
     if max_steps is None:
         datasets.verify_splits(data, ("train", "val"))
     settings = run_settings(model, data, config=config, profile=profile, epochs=epochs, seed=seed, dn=dn,
                             fgw_gaw=fgw_gaw, world=int(os.environ.get("WORLD_SIZE", "1")))
     kw = dict(resume=resume, progress=progress, eval_every=eval_every, max_steps=max_steps, force=force,
-              replace_other=replace_other)
+              replace_other=replace_other, dtype=REPLAY_DTYPES[replay_dtype])
     if max_steps is not None or int(os.environ.get("RANK", "0")) != 0:
         return _train(model, data, out, settings, **kw)
     fileio.check_output_dir(out)
@@ -328,7 +336,7 @@ def train(model: str = "adapgrasp", data=None, out=None, config="cpu", profile: 
 
 
 def _train(model, data: Path, out: Path, settings: dict, resume, progress, eval_every, max_steps, force,
-           replace_other):
+           replace_other, dtype=torch.float32):
     """The body of `train` once the inputs are checked and the folder is locked."""
     from tqdm import tqdm
 
@@ -371,10 +379,16 @@ def _train(model, data: Path, out: Path, settings: dict, resume, progress, eval_
         raise FileNotFoundError(f"--resume: {final} does not exist")
 
     torch.manual_seed(seed)
-    detector = build_detector(model, cfg)
+    if dtype == torch.float64:   # the replay: initial weights that are the same bits on every CPU
+        from adapgrasp_lite.models import numerics
+
+        with numerics.portable_init():
+            detector = build_detector(model, cfg)
+    else:
+        detector = build_detector(model, cfg)
     if ck is not None:
         detector = detector_from_checkpoint(ck, final)
-    detector.to(device)
+    detector.to(device, dtype)
     opt = torch.optim.AdamW(_param_groups(detector, sched), lr=sched.lr, weight_decay=sched.weight_decay)
     if ck is not None:
         opt.load_state_dict(ck["optimizer"])
@@ -411,6 +425,7 @@ def _epochs(model, data, out, settings, detector, opt, sched, train_set, sampler
     epochs, seed = settings["epochs"], settings["seed"]
     final = out / "checkpoint.pt"
     snaps = snapshot_epochs(epochs)
+    detector_dtype = next(detector.parameters()).dtype   # float32; float64 in a float64 replay
     for epoch in range(start_epoch, epochs):
         _seed_epoch(seed, epoch, rank)
         sampler.set_epoch(epoch)
@@ -422,7 +437,7 @@ def _epochs(model, data, out, settings, detector, opt, sched, train_set, sampler
         for step, (images, targets) in enumerate(loader):
             if max_steps is not None and step >= max_steps:
                 break
-            images = images.to(device)
+            images = images.to(device, detector_dtype)
             losses = net(images, _to_device(targets, device))
             loss = losses["loss"]
             if not torch.isfinite(loss):

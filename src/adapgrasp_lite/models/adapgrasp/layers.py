@@ -57,11 +57,11 @@ def sine_embed(reference, dim: int, temperature: float = 10000.0):
     """
     half = dim // 2
     scale = 2 * math.pi
-    i = torch.arange(half, dtype=torch.float32, device=reference.device)
+    i = torch.arange(half, dtype=reference.dtype, device=reference.device)
     freq = temperature ** (2 * i / dim)
     pos = reference[..., None] * scale / freq                      # (..., 7, half)
     emb = torch.stack([pos.sin(), pos.cos()], dim=-1).flatten(-2)  # (..., 7, dim)
-    k = torch.arange(1, half + 1, dtype=torch.float32, device=reference.device)
+    k = torch.arange(1, half + 1, dtype=reference.dtype, device=reference.device)
     ang = reference[..., ANGLE, None] * scale * k                  # (..., half)
     emb_a = torch.stack([ang.sin(), ang.cos()], dim=-1).flatten(-2)
     emb = torch.cat([emb[..., :ANGLE, :], emb_a[..., None, :], emb[..., ANGLE + 1:, :]], dim=-2)
@@ -80,9 +80,9 @@ class PositionEmbeddingSine(nn.Module):
 
     def forward(self, x):
         b, _, h, w = x.shape
-        y = (torch.arange(h, dtype=torch.float32, device=x.device) + 0.5) / h * 2 * math.pi
-        xx = (torch.arange(w, dtype=torch.float32, device=x.device) + 0.5) / w * 2 * math.pi
-        i = torch.arange(self.half, dtype=torch.float32, device=x.device)
+        y = (torch.arange(h, dtype=x.dtype, device=x.device) + 0.5) / h * 2 * math.pi
+        xx = (torch.arange(w, dtype=x.dtype, device=x.device) + 0.5) / w * 2 * math.pi
+        i = torch.arange(self.half, dtype=x.dtype, device=x.device)
         freq = self.temperature ** (2 * (i // 2) / self.half)
         py = y[:, None] / freq                                     # (h, half)
         px = xx[:, None] / freq                                    # (w, half)

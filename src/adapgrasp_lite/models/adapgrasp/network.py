@@ -24,7 +24,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from adapgrasp_lite.models import denoising
+from adapgrasp_lite.models import denoising, numerics
 from adapgrasp_lite.core import grasp as grasp_mod
 from adapgrasp_lite.models.losses import SetCriterion
 from adapgrasp_lite.models.adapgrasp.backbone import Backbone
@@ -44,10 +44,10 @@ def _as_config(config) -> ModelConfig:
     return ModelConfig.from_dict(dict(config))
 
 
-def normalize_targets(targets, device=None):
+def normalize_targets(targets, device=None, dtype=torch.float32):
     """Dataset targets (pixel grasps, `orig_size` (H0, W0)) -> model targets.
 
-    Returns a list of {labels (K,) int64, grasps (K, 7) float32 normalised by the
+    Returns a list of {labels (K,) int64, grasps (K, 7) `dtype` (float32) normalised by the
     ORIGINAL size with `grasp.to_normalized`}, so the resize to input_size does not
     change them. A bad target raises a ValueError naming the index and field.
     """
@@ -67,8 +67,14 @@ def normalize_targets(targets, device=None):
         if not np.isfinite(n).all():
             raise ValueError(f"target {i}: grasps hold NaN or inf")
         out.append({"labels": lab.to(device),
-                    "grasps": torch.as_tensor(np.clip(n, 0.0, 1.0), dtype=torch.float32, device=device)})
+                    "grasps": torch.as_tensor(np.clip(n, 0.0, 1.0), dtype=dtype, device=device)})
     return out
+
+
+def _scored(net, images):
+    """The outputs `predict` reads: class probabilities (B, Q, C) and grasps (B, Q, 7)."""
+    out = net.forward(images)
+    return {"prob": out["logits"].sigmoid(), "grasps": out["grasps"]}
 
 
 class AdapGraspNet(nn.Module):
@@ -98,10 +104,11 @@ class AdapGraspNet(nn.Module):
         self.criterion = SetCriterion(cfg)
 
     # ----------------------------------------------------------------- forward
-    def _proposals(self, shapes, batch, device):
+    def _proposals(self, shapes, batch, device, dtype=torch.float32):
         """Anchor 7-vectors of every token, (B, S, 7)."""
-        xy = token_centres(shapes, batch, device)
-        wh = torch.cat([torch.full((h * w,), 0.05 * 2 ** lvl, device=device) for lvl, (h, w) in enumerate(shapes)])
+        xy = token_centres(shapes, batch, device, dtype)
+        wh = torch.cat([torch.full((h * w,), 0.05 * 2 ** lvl, device=device, dtype=dtype)
+                        for lvl, (h, w) in enumerate(shapes)])
         wh = wh[None, :, None].expand(batch, -1, 1)
         half = torch.full_like(wh, 0.5)
         return torch.cat([xy, wh, wh, wh * 0.5, half, half], dim=-1)
@@ -120,7 +127,7 @@ class AdapGraspNet(nn.Module):
             poss.append(p.flatten(2).transpose(1, 2))
         src, pos = torch.cat(srcs, 1), torch.cat(poss, 1)
         b = src.shape[0]
-        memory = self.encoder(src, pos, token_centres(shapes, b, src.device), shapes)
+        memory = self.encoder(src, pos, token_centres(shapes, b, src.device, src.dtype), shapes)
 
         # query filter (two-stage selection)
         om = self.enc_norm(self.enc_proj(memory))
@@ -130,7 +137,7 @@ class AdapGraspNet(nn.Module):
         sel_logits = torch.gather(enc_logits, 1, top[..., None].expand(-1, -1, enc_logits.shape[-1]))
         # the grasp heads only on the selected tokens: the same values as on all, at Q / S of the cost
         sel_om = torch.gather(om, 1, top[..., None].expand(-1, -1, om.shape[-1]))
-        sel_anchor = torch.gather(self._proposals(shapes, b, src.device), 1, top[..., None].expand(-1, -1, 7))
+        sel_anchor = torch.gather(self._proposals(shapes, b, src.device, src.dtype), 1, top[..., None].expand(-1, -1, 7))
         sel_grasps = refine(sel_anchor, self.enc_heads.delta(sel_om))
         reference = sel_grasps.detach()
         tgt = self.tgt_embed.weight[:q][None].expand(b, -1, -1)
@@ -161,7 +168,7 @@ class AdapGraspNet(nn.Module):
     # --------------------------------------------------------- detector contract
     def loss(self, images, targets):
         """images (B, 3, H, W) in [0, 1]; dataset targets -> dict of scalar losses, total "loss"."""
-        norm_targets = normalize_targets(targets, images.device)
+        norm_targets = normalize_targets(targets, images.device, images.dtype)
         out = self.forward(images, norm_targets)
         losses = self.criterion(out, norm_targets)
         if self.label_enc is not None and "dn" not in out:
@@ -175,14 +182,11 @@ class AdapGraspNet(nn.Module):
 
         images (B, 3, H, W); orig_sizes: B pairs (H0, W0). Returns per image
         {grasps (K, 7) float64, scores (K,) float64 descending, labels (K,) int64}.
+        The forward and the sigmoid run by the inference rule (`numerics.portable_forward`): in
+        float64, rounded to float32, so that every x86 CPU gives the same bits.
         """
-        was = self.training
-        self.eval()
-        try:
-            out = self.forward(images)
-        finally:
-            self.train(was)
-        prob = out["logits"].sigmoid()
+        out = numerics.portable_forward(self, images, _scored)
+        prob = out["prob"]
         scores, labels = prob.max(-1)
         results = []
         for b in range(images.shape[0]):

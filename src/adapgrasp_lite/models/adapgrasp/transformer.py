@@ -132,11 +132,11 @@ class Decoder(nn.Module):
         return hs, grasps
 
 
-def token_centres(shapes, batch: int, device) -> torch.Tensor:
+def token_centres(shapes, batch: int, device, dtype=torch.float32) -> torch.Tensor:
     """Normalised (x, y) centres of every token, (B, S, 2)."""
     refs = []
     for h, w in shapes:
-        ys, xs = torch.meshgrid((torch.arange(h, device=device, dtype=torch.float32) + 0.5) / h,
-                                (torch.arange(w, device=device, dtype=torch.float32) + 0.5) / w, indexing="ij")
+        ys, xs = torch.meshgrid((torch.arange(h, device=device, dtype=dtype) + 0.5) / h,
+                                (torch.arange(w, device=device, dtype=dtype) + 0.5) / w, indexing="ij")
         refs.append(torch.stack([xs.flatten(), ys.flatten()], -1))
     return torch.cat(refs, 0)[None].expand(batch, -1, -1)

@@ -13,6 +13,7 @@ from torch import nn
 
 from adapgrasp_lite.models.baselines import maps as M
 from adapgrasp_lite.models.baselines import nets
+from adapgrasp_lite.models import numerics
 
 LOSSES = {"mse": F.mse_loss, "smooth_l1": F.smooth_l1_loss}
 
@@ -146,12 +147,7 @@ class PixelwiseDetector(nn.Module):
     @torch.no_grad()
     def predict(self, images: torch.Tensor, orig_sizes, threshold: float = 0.0, topk: int | None = None) -> list:
         """Decode each image's maps into grasps in original pixels, scores descending, labels -1."""
-        was_training = self.training
-        self.eval()
-        try:
-            maps = self(images).cpu().numpy()
-        finally:
-            self.train(was_training)
+        maps = numerics.portable_forward(self, images).cpu().numpy()  # the inference rule: float64, rounded
         c = self.config
         h_px = self.jaw_size()
         out = []

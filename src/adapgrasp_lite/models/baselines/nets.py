@@ -111,14 +111,14 @@ class GRConvNet(nn.Module):
         return self.heads(self.up(self.res(self.down(x))), x.shape[-2:])
 
 
-def sine_position_encoding(h: int, w: int, dim: int, device=None) -> torch.Tensor:
+def sine_position_encoding(h: int, w: int, dim: int, device=None, dtype=torch.float32) -> torch.Tensor:
     """2-D sine/cosine position encoding (DETR's), shape (h * w, dim); dim divisible by 4."""
     if dim % 4:
         raise ValueError(f"dim must be divisible by 4, got {dim}")
     n = dim // 4
-    freq = 1.0 / (10000 ** (torch.arange(n, dtype=torch.float32, device=device) / n))
-    ys = torch.arange(h, dtype=torch.float32, device=device)[:, None] * freq  # (h, n)
-    xs = torch.arange(w, dtype=torch.float32, device=device)[:, None] * freq  # (w, n)
+    freq = 1.0 / (10000 ** (torch.arange(n, dtype=dtype, device=device) / n))
+    ys = torch.arange(h, dtype=dtype, device=device)[:, None] * freq  # (h, n)
+    xs = torch.arange(w, dtype=dtype, device=device)[:, None] * freq  # (w, n)
     py = torch.cat([ys.sin(), ys.cos()], dim=1)[:, None, :].expand(h, w, 2 * n)
     px = torch.cat([xs.sin(), xs.cos()], dim=1)[None, :, :].expand(h, w, 2 * n)
     return torch.cat([py, px], dim=2).reshape(h * w, dim)
@@ -165,7 +165,7 @@ class TFGrasp(nn.Module):
         s2 = self.stem2(s1)
         t = self.patch(s2)
         b, d, h, w = t.shape
-        tokens = t.flatten(2).transpose(1, 2) + sine_position_encoding(h, w, d, device=x.device)[None]
+        tokens = t.flatten(2).transpose(1, 2) + sine_position_encoding(h, w, d, device=x.device, dtype=x.dtype)[None]
         tokens = self.norm(self.encoder(tokens))
         t = tokens.transpose(1, 2).reshape(b, d, h, w)
         y = self.up3(self.up2(self.up1(t, s2), s1), x)
