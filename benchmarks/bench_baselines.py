@@ -25,7 +25,7 @@ import time
 
 import torch
 
-from adapgrasp_lite.training import artifacts, train
+from adapgrasp_lite.training import artifacts, results, train
 from adapgrasp_lite.data import datasets
 from adapgrasp_lite.util import fileio
 from adapgrasp_lite.models import registry
@@ -125,7 +125,7 @@ def main(argv=None) -> int:
                                                            if v is not None and k != "out")
         fileio.write_json(args.out, {"models": rows, "shipped_runs": shipped, "threads": torch.get_num_threads(), "load_average": load,
                                      "batch": args.batch, "steps": args.steps, "repeats": args.repeats,
-                                     "provenance": artifacts.provenance(cmd, "smoke", 0, data_dir=data,
+                                     "provenance": results.provenance(cmd, "smoke", 0, data_dir=data,
                                                                         started=started)})
     return 0
 

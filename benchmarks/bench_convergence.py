@@ -13,6 +13,11 @@ training them. Every point: epoch, images seen, optimiser steps, CPU-seconds (ep
 threads, val evaluation excluded), loss and the val metrics at score >= 0.5. The JSON carries a
 provenance block (command, dataset, commit, date). The ratios that matter are between variants
 of the same run: every variant of one call trains on the same machine under the same load.
+
+`--score-data DIR` scores every snapshot of each variant (and of `--runs`) threshold-free with
+`evaluate.recipe_scores` on DIR's `--score-split` (the search set: 300 val images of a seed the
+book does not use) and on `--train-images` of its own train split; `--score-only` scores runs that
+an earlier call trained into `--work`.
 """
 from __future__ import annotations
 
@@ -74,6 +79,40 @@ def _train_one(job):
     return name, time.time() - t
 
 
+def score_run(run: Path, score_data: Path, split: str, train_images: int, data: Path) -> list[dict]:
+    """`evaluate.recipe_scores` of every snapshot of a run folder (checkpoint_epochNN.pt and the
+    final checkpoint.pt) on the `split` of `score_data` and on the first `train_images` images of
+    the run's own train split; each point also carries the CPU-seconds of training up to it."""
+    import torch
+
+    from adapgrasp_lite.data import datasets
+    from adapgrasp_lite.training import evaluate
+
+    cpu = {p["epoch"]: p["cpu_s"] for p in train.learning_curve(run)}
+    cum, t = {}, 0.0
+    for row in train.read_log(run):
+        t += float(row.get("epoch_time_s", 0.0))
+        cum[row["epoch"]] = round(t, 1)
+    files = sorted(run.glob("checkpoint_epoch*.pt")) + [run / "checkpoint.pt"]
+    points, seen = [], set()
+    for f in files:
+        det = evaluate.load_detector(f)
+        epoch = det.checkpoint_info["epoch"]
+        if epoch in seen:
+            continue
+        seen.add(epoch)
+        size = tuple(det.config["input_size"])
+        ev = datasets.AdapGraspDataset(score_data, split, input_size=size)
+        tr = torch.utils.data.Subset(datasets.AdapGraspDataset(data, "train", input_size=size),
+                                     range(min(train_images, len(datasets.AdapGraspDataset(data, "train", input_size=size)))))
+        points.append({"epoch": epoch, "cpu_s": cum.get(epoch, cpu.get(epoch)),
+                       "eval": evaluate.recipe_scores(det, ev), "train": evaluate.recipe_scores(det, tr)})
+        e = points[-1]["eval"]
+        print(f"  {run.name} epoch {epoch}: GP@50%R {e['gp_at_recall50']}  F1 {e['best_f1']}  top-1 {e['top1']}  "
+              f"rect {e['rect_correct']}  GAW|rect {e['gaw_given_rect']}  FW-MAE {e['fw_mae']}", flush=True)
+    return points
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--variants", nargs="*", default=["cpu-b4", "cpu-b8"], choices=sorted(VARIANTS))
@@ -85,7 +124,19 @@ def main(argv=None) -> int:
     ap.add_argument("--runs", nargs="*", default=[], help="finished run folders to add as curves")
     ap.add_argument("--work", default=None, help="folder for the variants' runs (default: a temporary one)")
     ap.add_argument("--out", default="results/bench_convergence.json")
+    ap.add_argument("--score-data", default=None,
+                    help="score every snapshot (evaluate.recipe_scores) on this dataset folder's --score-split")
+    ap.add_argument("--score-split", default="val")
+    ap.add_argument("--train-images", type=int, default=100, help="train images scored beside it (underfitting)")
+    ap.add_argument("--score-only", action="store_true",
+                    help="train nothing: score the finished runs of --variants in --work, and --runs")
     args = ap.parse_args(argv)
+    if args.score_only and not (args.work and args.score_data):
+        print("error: --score-only needs --work (the runs) and --score-data", file=sys.stderr)
+        return 2
+    if args.score_data and not Path(args.score_data).is_dir():
+        print(f"error: --score-data {args.score_data} is not a dataset folder", file=sys.stderr)
+        return 2
     out = Path(args.out)
     if out.exists() and not out.is_file():
         print(f"error: --out {out} is not a file", file=sys.stderr)
@@ -104,7 +155,9 @@ def main(argv=None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(args.work) if args.work else Path(tmp)
         jobs = [(n, data, work / n, args.epochs, args.seed, args.eval_every) for n in args.variants]
-        if args.jobs > 1 and len(jobs) > 1:
+        if args.score_only:
+            done = {n: sum(float(r.get("epoch_time_s", 0)) for r in train.read_log(work / n)) for n in args.variants}
+        elif args.jobs > 1 and len(jobs) > 1:
             import multiprocessing as mp
 
             with mp.get_context("spawn").Pool(args.jobs, maxtasksperchild=1) as pool:
@@ -118,9 +171,15 @@ def main(argv=None) -> int:
             last = result["variants"][n]["curve"][-1]
             print(f"{n:<16} {args.epochs} epochs {done[n]:7.0f} s  val GP {last['gp']}  recall {last['recall']}  "
                   f"FW-MAE {last['fw_mae']}  top-1 {last['top1']}")
+            if args.score_data:
+                result["variants"][n]["scores"] = score_run(work / n, Path(args.score_data), args.score_split,
+                                                            args.train_images, data)
     for r in runs:
         result["runs"][str(r)] = {"settings": checkpoint.load_checkpoint(r / "checkpoint.pt")["settings"]["schedule"],
                                   "curve": train.learning_curve(r)}
+        if args.score_data:
+            result["runs"][str(r)]["scores"] = score_run(r, Path(args.score_data), args.score_split,
+                                                         args.train_images, data)
     cmd = "benchmarks/bench_convergence.py " + " ".join(sys.argv[1:] if argv is None else argv)
     result["provenance"] = results.provenance(cmd, "book", [args.seed], data_dir=data, started=started)
     fileio.write_json(out, result)

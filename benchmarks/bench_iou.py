@@ -28,7 +28,7 @@ import time
 
 import numpy as np
 
-from adapgrasp_lite.training import artifacts
+from adapgrasp_lite.training import artifacts, results
 from adapgrasp_lite.util import fileio
 from adapgrasp_lite.core import geometry, grasp
 
@@ -147,7 +147,7 @@ def main(argv=None) -> int:
           f"before, {r['machine']['load_average_1min'][1]} after (ratios are measured in the same run)")
     print(f"max |rotated_iou - shapely| = {r['max_abs_error_vs_shapely']:.2e}; rasterised IoU error "
           f"mean {r['rasterized_mean_abs_error']:.4f}, max {r['rasterized_max_abs_error']:.4f}")
-    r["provenance"] = artifacts.provenance(
+    r["provenance"] = results.provenance(
         "benchmarks/bench_iou.py " + " ".join(argv if argv is not None else sys.argv[1:]),
         "none", [args.seed], started=started)
     fileio.write_json(args.out, r)

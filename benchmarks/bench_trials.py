@@ -24,7 +24,7 @@ import time
 
 import numpy as np
 
-from adapgrasp_lite.training import artifacts
+from adapgrasp_lite.training import artifacts, results
 from adapgrasp_lite.experiments import adapgrasp_sim as experiments
 from adapgrasp_lite.experiments import adapgrasp_trials
 from adapgrasp_lite.util import fileio
@@ -81,7 +81,7 @@ def main(argv=None) -> int:
     print(f"Table V ({TABLE5_TRIALS} trials) projected {table5_s:.0f} s (+ {t_startup:.0f} s pool start) "
           f"= {res['table5_vs_target']:.2f} x the 180 s target")
     res["pool_startup_s"] = t_startup
-    res["provenance"] = artifacts.provenance("benchmarks/bench_trials.py " + " ".join(
+    res["provenance"] = results.provenance("benchmarks/bench_trials.py " + " ".join(
         f"--{k} {v}" for k, v in vars(args).items()), "bench", [args.seed], started=started)
     fileio.write_json(artifacts.home() / "results" / "bench_trials.json", res)
     return 0

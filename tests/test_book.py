@@ -113,9 +113,10 @@ def _table(name, rows):
             "provenance": {"command": f"adapgrasp reproduce {name}", "git_commit": "abc", "checkpoints": {}}}
 
 
-def _method(method, **ours):
+def _method(method, counts=None, **ours):
     return {"method": method, "paper": {k: 1.0 for k in ours},
-            "ours": {k: {"mean": v, "std": None, "n": 1} for k, v in ours.items()}}
+            "ours": {k: {"mean": v, "std": None, "n": 1} for k, v in ours.items()},
+            "runs": [{"metrics": {}, "counts": counts or {}}]}
 
 
 def _write(project, name, data):
@@ -128,33 +129,52 @@ def _verdicts(report):
     return {c["id"]: c["verdict"] for c in report["claims"]}
 
 
-def test_report_verdicts_follow_the_numbers(project):
+def test_report_verdicts_follow_the_intervals(project):
     from adapgrasp_lite.book import report
 
-    _write(project, "table1", _table("table1", [_method("GR-CNN-M", fw_mae=6.5, fw_mre=43.7),
-                                                _method("AdapGraspNet", fw_mae=2.5, fw_mre=50.0)]))
-    _write(project, "table2", _table("table2", [_method("GR-CNN-M", gp=44.4), _method("AdapGraspNet", gp=31.7)]))
-    _write(project, "table5", {"rows": {"with": {"accuracy": 60.0, "unstable": 1, "damaged": 2, "trials": 10},
-                                        "without": {"accuracy": 50.0, "unstable": 3, "damaged": 2, "trials": 10}},
+    # FW-MAE 2.5 vs 6.5 px, sd 2 over 100 correct predictions each: Welch interval far below zero;
+    # FW-MRE 50.0 vs 43.7 % with sd 30 % over 100: the difference holds zero
+    tight = {"fw_mae_std": 2.0, "fw_mre_std": 0.3, "n_correct": 100}
+    _write(project, "table1", _table("table1", [_method("GR-CNN-M", tight, fw_mae=6.5, fw_mre=43.7),
+                                                _method("AdapGraspNet", tight, fw_mae=2.5, fw_mre=50.0)]))
+    # GP 44/100 vs 32/100: Newcombe's interval of -12 points is [-25.1, +1.5], it holds zero
+    _write(project, "table2", _table("table2", [
+        _method("GR-CNN-M", {"n_correct": 44, "n_kept": 100}, gp=44.0),
+        _method("AdapGraspNet", {"n_correct": 32, "n_kept": 100}, gp=32.0)]))
+    _write(project, "table5", {"rows": {"with": {"accuracy": 60.0, "success": 60, "unstable": 1, "damaged": 2, "trials": 100},
+                                        "without": {"accuracy": 40.0, "success": 40, "unstable": 3, "damaged": 2,
+                                                    "trials": 100}},
                                "provenance": {}})
     r = report.build("book")
     v = _verdicts(r)
-    assert v["adapgrasp/table1/lowest-fw-mae"] == "supported"       # 2.5 < 6.5
-    assert v["adapgrasp/table1/lowest-fw-mre"] == "not supported"   # 50.0 > 43.7
-    assert v["adapgrasp/table2/highest-gp"] == "not supported"      # 31.7 < 44.4
-    assert v["adapgrasp/table5/fgw-gaw-raise-success"] == "supported"
+    assert v["adapgrasp/table1/lowest-fw-mae"] == "supported"
+    assert v["adapgrasp/table1/lowest-fw-mre"] == "inconclusive"
+    assert v["adapgrasp/table2/highest-gp"] == "inconclusive"
+    assert v["adapgrasp/table5/fgw-gaw-raise-success"] == "supported"   # 60/100 vs 40/100: [+6.2, +32.6]
     assert v["adapgrasp/table4/success-level"] == "not comparable"  # no results file
     assert len(r["claims"]) == len(set(v)) and set(v.values()) <= set(report.VERDICTS)
     gp = next(n for n in r["numbers"] if n["id"] == "AdapGrasp Table II/AdapGraspNet/GP (%)")
-    assert gp["paper"] == 1.0 and gp["ours"] == 31.7 and gp["difference"] == pytest.approx(30.7)
+    assert gp["paper"] == 1.0 and gp["ours"] == 32.0 and gp["difference"] == pytest.approx(31.0)
+    # the Wilson interval of 32/100 (by hand: (p + z^2/2n -+ z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n))
+    z, p, n = 1.959964, 0.32, 100
+    c, h = (p + z * z / (2 * n)) / (1 + z * z / n), z * (p * (1 - p) / n + z * z / (4 * n * n)) ** 0.5 / (1 + z * z / n)
+    assert (gp["ours_lo"], gp["ours_hi"]) == pytest.approx((100 * (c - h), 100 * (c + h)), abs=1e-4)
+    assert gp["n_counted"] == 100
     assert "results/book/table4.json" in r["missing"]
+    # a clear win the other way is a contradiction, not an absence of support
+    _write(project, "table5", {"rows": {"with": {"accuracy": 20.0, "success": 20, "unstable": 0, "damaged": 0, "trials": 100},
+                                        "without": {"accuracy": 60.0, "success": 60, "unstable": 0, "damaged": 0,
+                                                    "trials": 100}}, "provenance": {}})
+    assert _verdicts(report.build("book"))["adapgrasp/table5/fgw-gaw-raise-success"] == "contradicted"
 
 
 def test_report_dn_claim_counts_an_arm_that_keeps_nothing_as_behind(project):
     from adapgrasp_lite.book import report
 
-    def arm(gp):
-        return {"ours": {"gp": {"mean": gp}, "fw_mre": {"mean": None}}, "paper": {}, "runs": [{"metrics": {"top1": 0.5}}]}
+    def arm(gp, n=1000):
+        counts = {} if gp is None else {"n_correct": round(gp * n / 100), "n_kept": n}
+        return {"ours": {"gp": {"mean": gp, "n": 1}, "fw_mre": {"mean": None}}, "paper": {},
+                "runs": [{"metrics": {"top1": 0.5}, "counts": counts}]}
 
     rows = [{"epoch": 10, "epochs": 20, "paper_epoch": 25, "dn": arm(30.0), "no_dn": arm(None)},
             {"epoch": 20, "epochs": 20, "paper_epoch": 50, "dn": arm(30.0), "no_dn": arm(20.0)}]
@@ -162,7 +182,10 @@ def test_report_dn_claim_counts_an_arm_that_keeps_nothing_as_behind(project):
     assert _verdicts(report.build("book"))["adapgrasp/table3/dn-speeds-convergence"] == "supported"
     rows[1]["no_dn"] = arm(35.0)
     _write(project, "table3", _table("table3", rows))
-    assert _verdicts(report.build("book"))["adapgrasp/table3/dn-speeds-convergence"] == "not supported"
+    assert _verdicts(report.build("book"))["adapgrasp/table3/dn-speeds-convergence"] == "contradicted"
+    rows[1]["no_dn"] = arm(29.0)     # one point behind over 1000 predictions: inside the noise
+    _write(project, "table3", _table("table3", rows))
+    assert _verdicts(report.build("book"))["adapgrasp/table3/dn-speeds-convergence"] == "inconclusive"
 
 
 def test_report_command_writes_json_and_csv(project, capsys):
@@ -170,7 +193,8 @@ def test_report_command_writes_json_and_csv(project, capsys):
 
     from adapgrasp_lite import cli
 
-    _write(project, "table2", _table("table2", [_method("GR-CNN-M", gp=44.4), _method("AdapGraspNet", gp=31.7)]))
+    _write(project, "table2", _table("table2", [_method("GR-CNN-M", {"n_correct": 44, "n_kept": 99}, gp=44.4),
+                                                _method("AdapGraspNet", {"n_correct": 32, "n_kept": 101}, gp=31.7)]))
     assert cli.main(["report", "--profile", "book"]) == 0
     out = capsys.readouterr().out
     assert "claims" in out and "results/book/report.json" in out
@@ -178,7 +202,10 @@ def test_report_command_writes_json_and_csv(project, capsys):
     claims = [r for r in rows if r["kind"] == "claim"]
     data = json.loads((project / "results" / "book" / "report.json").read_text())
     assert len(claims) == len(data["claims"]) and all(r["verdict"] for r in claims)
-    assert any(r["id"] == "AdapGrasp Table II/AdapGraspNet/GP (%)" and float(r["ours"]) == 31.7 for r in rows)
+    gp = next(r for r in rows if r["id"] == "AdapGrasp Table II/AdapGraspNet/GP (%)")
+    assert float(gp["ours"]) == 31.7
+    assert float(gp["ours_lo"]) < 31.7 < float(gp["ours_hi"]) and gp["n_counted"] == "101"
+    assert all(r["evidence"] for r in claims)
 
 
 def test_report_names_a_broken_results_file(project, capsys):

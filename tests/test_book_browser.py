@@ -420,13 +420,13 @@ def test_page_checks_catch_the_old_defects(tmp_path):
 
 
 def test_report_check_needs_one_verdict_per_claim(tmp_path):
-    report = {"claims": [{"claim": "A holds", "verdict": "supported"}, {"claim": "B holds", "verdict": "not supported"}]}
+    report = {"claims": [{"claim": "A holds", "verdict": "supported"}, {"claim": "B holds", "verdict": "contradicted"}]}
     head = "<tr><th>Claim</th><th>Paper</th><th>Verdict</th></tr>"
     ok = _page(f"<table>{head}<tr><td>A holds</td><td>P</td><td>supported</td></tr>"
-               f"<tr><td>B holds</td><td>P</td><td>not supported</td></tr></table>", tmp_path)
+               f"<tr><td>B holds</td><td>P</td><td>contradicted</td></tr></table>", tmp_path)
     assert report_problems(ok, report) == []
     short = _page(f"<table>{head}<tr><td>A holds</td><td>P</td><td>supported</td></tr></table>", tmp_path)
     assert report_problems(short, report)
     wrong = _page(f"<table>{head}<tr><td>A holds</td><td>P</td><td>maybe</td></tr>"
-                  f"<tr><td>B holds</td><td>P</td><td>not supported</td></tr></table>", tmp_path)
+                  f"<tr><td>B holds</td><td>P</td><td>contradicted</td></tr></table>", tmp_path)
     assert report_problems(wrong, report)

@@ -205,3 +205,25 @@ def test_precision_at_recall_reads_the_highest_threshold_reaching_it():
     assert metrics.precision_at_recall(curve, 0.5) == 0.6       # 0.2 is the highest with recall >= 0.5
     assert metrics.precision_at_recall(curve, 0.4) == 0.8
     assert np.isnan(metrics.precision_at_recall(curve, 0.8))    # never reached
+
+
+def test_best_f1_and_top_k_quality_by_hand():
+    from adapgrasp_lite.core import metrics as M
+
+    curve = {"precision": [1.0, 0.5, None], "recall": [0.2, 0.8, 0.9]}
+    # F1: 2*1*0.2/1.2 = 0.333, 2*0.5*0.8/1.3 = 0.615
+    assert M.best_f1(curve) == pytest.approx(2 * 0.5 * 0.8 / 1.3)
+    gt = np.array([[100, 100, 40, 20, 0.0, 30, 0.875], [300, 200, 40, 20, 0.5, 30, 0.375]])
+    hit = gt[0].copy()
+    wrong_level = gt[1].copy()
+    wrong_level[6] = 0.875
+    wrong_level[5] = 26.0
+    miss = gt[0].copy()
+    miss[0] += 200
+    pred = {"grasps": np.stack([hit, wrong_level, miss]), "scores": np.array([0.9, 0.8, 0.1])}
+    q = M.top_k_quality([pred], [gt])   # top-2: hit (GP-correct) and wrong_level (rectangle only)
+    assert q["n"] == 2 and q["rect_correct"] == 1.0 and q["gaw_given_rect"] == 0.5 and q["gp_correct"] == 0.5
+    assert q["fw_mae"] == 0.0
+    pred["scores"] = np.array([0.9, 0.1, 0.8])   # now the miss is in the top-2
+    q = M.top_k_quality([pred], [gt])
+    assert q["rect_correct"] == 0.5 and q["gaw_given_rect"] == 1.0

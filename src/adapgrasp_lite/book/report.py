@@ -5,10 +5,14 @@ returns two lists, nothing typed by hand:
 
 - numbers: one row per number of the papers' tables (and per measured quantity of the
   figures, which print no numbers): paper, ours (mean ± sample std where there are seeds),
-  ours minus paper, unit, the results file and the chapter that explains it;
+  its 95 % interval (`core.intervals`: Wilson for a rate of counted trials or predictions, t for a
+  mean of per-prediction errors or of seeds) and how many it counts, ours minus paper, unit, the
+  results file and the chapter that explains it;
 - claims: one row per claim of the papers, with the rule that decides it, the evidence
-  (the numbers the rule compared) and a verdict: "supported", "not supported", or
-  "not comparable" (our results do not hold the numbers the rule needs).
+  (the numbers the rule compared, with the 95 % interval of each difference) and a verdict:
+  "supported" (the interval of the difference excludes zero on the claim's side), "contradicted"
+  (it excludes zero on the other side), "inconclusive" (the difference is inside the sampling
+  noise), or "not comparable" (our results do not hold the numbers the rule needs).
 
 `write(profile)` stores both as `report.json` and `report.csv` beside the results, with the
 provenance of every results file it read (command, commit, checkpoints and their SHA-256).
@@ -25,19 +29,21 @@ import json
 import math
 from pathlib import Path
 
+from adapgrasp_lite.core import intervals as ci
+from adapgrasp_lite.core.intervals import CONTRADICTED, INCONCLUSIVE, SUPPORTED
 from adapgrasp_lite.training import artifacts, results
 from adapgrasp_lite.experiments import clutter, adapgrasp_sim as experiments, reproduce
 from adapgrasp_lite.experiments.adapgrasp_trials import count_outcomes
 from adapgrasp_lite.util import fileio
 
-SUPPORTED, NOT_SUPPORTED, NOT_COMPARABLE = "supported", "not supported", "not comparable"
-VERDICTS = (SUPPORTED, NOT_SUPPORTED, NOT_COMPARABLE)
+NOT_COMPARABLE = "not comparable"
+VERDICTS = (SUPPORTED, CONTRADICTED, INCONCLUSIVE, NOT_COMPARABLE)
 REPRODUCE_CHAPTER = "08_reproducing_tables"
 SIM_CHAPTER = "10_fragile_objects"
 SAFETY_CHAPTER = "11_safety_in_clutter"
 DN_CHAPTER = "05_grasp_noise_queries"
-CSV_COLUMNS = ("kind", "id", "paper_table", "quantity", "method", "paper", "ours", "ours_std", "n_seeds",
-               "difference", "unit", "verdict", "results_file", "chapter")
+CSV_COLUMNS = ("kind", "id", "paper_table", "quantity", "method", "paper", "ours", "ours_std", "ours_lo", "ours_hi",
+               "n_counted", "n_seeds", "difference", "unit", "verdict", "evidence", "results_file", "chapter")
 # The papers' real-robot accuracies are matched "within" this many percentage points; a claim
 # stated as a level (Tables IV, safety II) is judged against it.
 LEVEL_TOLERANCE = 10.0
@@ -71,12 +77,47 @@ def _num(v):
     return None if v is None or (isinstance(v, float) and math.isnan(v)) else float(v)
 
 
-def _row(paper_table, quantity, method, paper, ours, unit, source, chapter, std=None, n=1):
+def _row(paper_table, quantity, method, paper, ours, unit, source, chapter, std=None, n=1, interval=None,
+         counted=None):
+    """One number. `interval` (lo, hi) is its 95 % interval, `counted` how many trials, predictions
+    or seeds the interval rests on."""
     paper, ours = _num(paper), _num(ours)
+    lo, hi = interval if interval is not None else (None, None)
     return {"kind": "number", "id": f"{paper_table}/{method}/{quantity}", "paper_table": paper_table,
             "quantity": quantity, "method": method, "paper": paper, "ours": ours, "ours_std": _num(std),
+            "ours_lo": _num(lo), "ours_hi": _num(hi), "n_counted": counted,
             "n_seeds": n, "difference": None if paper is None or ours is None else ours - paper, "unit": unit,
             "verdict": "", "results_file": source, "chapter": chapter}
+
+
+# ----------------------------------------------------------------------------------------------
+# Intervals of the numbers
+# ----------------------------------------------------------------------------------------------
+# metric -> (counts of a run: numerator, denominator) for the rates of Tables I-III
+RATE_COUNTS = {"gp": ("n_correct", "n_kept"), "recall": ("n_covered", "n_gt")}
+# metric -> (its spread key, the count it is a mean over, unit factor) for the mean errors
+MEAN_COUNTS = {"fw_mae": ("fw_mae_std", "n_correct", 1.0), "fw_mre": ("fw_mre_std", "n_correct", 100.0)}
+
+
+def metric_interval(runs: list, key: str, summary: dict) -> tuple[tuple | None, int | None]:
+    """((lo, hi), counted) of a Table I-III number: over seeds (t interval of the seed means) when
+    there are two or more, else from the one run's counts (Wilson for GP / recall, t for FW-MAE /
+    FW-MRE over the correct predictions); (None, None) where the run kept no counts."""
+    if summary.get("n", 0) >= 2:
+        return ci.mean_interval(summary["mean"], summary["std"], summary["n"]), summary["n"]
+    counts = (runs[0].get("counts") or {}) if runs else {}
+    if key in RATE_COUNTS:
+        k, n = (counts.get(c) for c in RATE_COUNTS[key])
+        if k is None or not n:
+            return None, None
+        return ci.wilson(k, n), int(n)
+    if key in MEAN_COUNTS:
+        sk, nk, f = MEAN_COUNTS[key]
+        sd, n = counts.get(sk), counts.get(nk)
+        if sd is None or not n or summary.get("mean") is None:
+            return None, None
+        return ci.mean_interval(summary["mean"], sd * f, int(n)), int(n)
+    return None, None
 
 
 # ----------------------------------------------------------------------------------------------
@@ -90,16 +131,18 @@ def _reproduce_numbers(res: dict, label: str, source: str) -> list[dict]:
         for r in res["rows"]:
             for k, ours in r["ours"].items():
                 name = reproduce.COLUMNS[k][0] if k in reproduce.COLUMNS else "GP (%) at 50 % recall"
+                iv, counted = metric_interval(r.get("runs", []), k, ours)
                 rows.append(_row(label, name, r["method"], r["paper"].get(k), ours["mean"], units.get(k, "%"), source,
-                                 REPRODUCE_CHAPTER, ours.get("std"), ours.get("n", 1)))
+                                 REPRODUCE_CHAPTER, ours.get("std"), ours.get("n", 1), iv, counted))
     else:
         for r in res["rows"]:
             for arm, name in (("no_dn", "without noise queries"), ("dn", "with noise queries")):
                 for k, ours in r[arm]["ours"].items():
+                    iv, counted = metric_interval(r[arm].get("runs", []), k, ours)
                     rows.append(_row(label, f"{reproduce.COLUMNS[k][0]} at paper epoch {r['paper_epoch']} "
                                             f"(ours: {r['epoch']} of {r['epochs']})", f"AdapGraspNet {name}",
                                      r[arm]["paper"].get(k), ours["mean"], units.get(k, "%"), source,
-                                     REPRODUCE_CHAPTER, ours.get("std"), ours.get("n", 1)))
+                                     REPRODUCE_CHAPTER, ours.get("std"), ours.get("n", 1), iv, counted))
     return rows
 
 
@@ -109,7 +152,8 @@ def _count_rows(t: dict, table: str, label: str, source: str, methods: dict) -> 
     for key, method in methods.items():
         c, pp = t["rows"][key], experiments.PAPER[table][key]
         rows.append(_row(label, "success rate", method, 100.0 * pp["success"] / pp["trials"], c["accuracy"],
-                         "%", source, SIM_CHAPTER))
+                         "%", source, SIM_CHAPTER, interval=ci.wilson(c["success"], c["trials"]),
+                         counted=c["trials"]))
         for k in ("unstable", "damaged"):
             if k in pp:
                 rows.append(_row(label, f"{k} (of {c['trials']}; paper of {pp['trials']})", method, pp[k], c[k],
@@ -126,7 +170,8 @@ def _figure_rows(f: dict, label: str, source: str) -> list[dict]:
     rows = []
     for col, c in _figure_counts(f).items():
         for k in ("success", "damaged", "unstable"):
-            rows.append(_row(label, f"{k} (of {c['trials']} trials)", col, None, c[k], "trials", source, SIM_CHAPTER))
+            rows.append(_row(label, f"{k} rate", col, None, 100.0 * c[k] / max(c["trials"], 1), "%", source,
+                             SIM_CHAPTER, interval=ci.wilson(c[k], c["trials"]), counted=c["trials"]))
     return rows
 
 
@@ -140,14 +185,28 @@ SAFETY_T2 = (("fpd", "FPD-R (best grasp on the hand, no protection)", "fpd_r"),
 PAPER_DETECTOR = "GR-CNN-M"  # the paper ran GR-ConvNet; ours is its -M variant
 
 
+def safety1_counts(m: dict, key: str) -> tuple[int, int]:
+    """(k, n) behind a Safety Table I rate: collisions of the attempts (every scene's attempt budget),
+    or grasped of the objects."""
+    if key in ("gc_r", "dpgc_r"):
+        return sum(m[key]), m["attempts"] * len(m[key])
+    return sum(m[key]), sum(m["objects"])
+
+
+def safety2_counts(m: dict, key: str) -> tuple[int, int]:
+    """(k, n) behind a Safety Table II rate: tests with the event, of all tests."""
+    return sum(m[key]), sum(m["tests"])
+
+
 def _safety_rows(t1: dict | None, t2: dict | None, sources: dict) -> list[dict]:
     rows = []
     if t1 is not None:
         for name, m in t1["models"].items():
             for k, q in SAFETY_T1:
                 paper = 10.0 * sum(clutter.PAPER_TABLE1[k]) / len(clutter.PAPER_TABLE1[k]) if name == PAPER_DETECTOR else None
+                kk, n = safety1_counts(m, k)
                 rows.append(_row("Safety Table I", q, name, paper, m["overall"][k], "%", sources["safety_table1"],
-                                 SAFETY_CHAPTER))
+                                 SAFETY_CHAPTER, interval=ci.wilson(kk, n), counted=n))
     if t2 is not None:
         for name, m in t2["models"].items():
             for k, q, pk in SAFETY_T2:
@@ -155,8 +214,9 @@ def _safety_rows(t1: dict | None, t2: dict | None, sources: dict) -> list[dict]:
                 paper = None
                 if pk is not None and (pk == "fpp_r" or name == PAPER_DETECTOR):
                     paper = 10.0 * sum(clutter.PAPER_TABLE2[pk]) / len(clutter.PAPER_TABLE2[pk])
+                kk, n = safety2_counts(m, k)
                 rows.append(_row("Safety Table II", q, name, paper, m["overall"][k], "%", sources["safety_table2"],
-                                 SAFETY_CHAPTER))
+                                 SAFETY_CHAPTER, interval=ci.wilson(kk, n), counted=n))
     return rows
 
 
@@ -173,36 +233,98 @@ def _fmt(v, unit=""):
     return "n/a" if v is None else f"{v:.1f}{unit}"
 
 
+def _diff_text(d: dict, unit: str = " pts") -> str:
+    """'+4.2 pts [-3.1, 11.5]': a difference and its 95 % interval."""
+    if d["value"] is None or math.isnan(d["value"]):
+        return "n/a"
+    iv = "no interval" if math.isnan(d["lo"]) else f"[{d['lo']:+.1f}, {d['hi']:+.1f}]"
+    return f"{d['value']:+.1f}{unit} {iv}"
+
+
+def _run_counts(row: dict) -> dict:
+    runs = row.get("runs") or [{}]
+    return {**(runs[0].get("counts") or {}), **(runs[0].get("metrics") or {})}
+
+
+def _model_difference(a: dict, b: dict, key: str) -> dict:
+    """A's metric minus B's (Tables I-II rows), in the table's units, with its 95 % interval: over
+    seeds (Welch) when both have two or more, else from the counts of the one run (Newcombe for
+    GP, Welch over the correct predictions for FW-MAE / FW-MRE)."""
+    sa, sb = a["ours"][key], b["ours"][key]
+    if sa.get("n", 0) >= 2 and sb.get("n", 0) >= 2:
+        return ci.mean_difference(sa["mean"], sa["std"], sa["n"], sb["mean"], sb["std"], sb["n"])
+    ca, cb = _run_counts(a), _run_counts(b)
+    if key in RATE_COUNTS:
+        k, n = RATE_COUNTS[key]
+        if None in (ca.get(k), ca.get(n), cb.get(k), cb.get(n)):
+            return {"value": math.nan, "lo": math.nan, "hi": math.nan}
+        return ci.rate_difference(ca[k], ca[n], cb[k], cb[n])
+    sd, nk, f = MEAN_COUNTS[key]
+    if sa["mean"] is None or sb["mean"] is None or None in (ca.get(sd), cb.get(sd)):
+        return {"value": math.nan, "lo": math.nan, "hi": math.nan}
+    return ci.mean_difference(sa["mean"], ca[sd] * f, ca.get(nk), sb["mean"], cb[sd] * f, cb.get(nk))
+
+
 def _best_is_adapgrasp(res: dict | None, key: str, lower: bool) -> tuple[str, str]:
+    """AdapGraspNet ahead of every other model: each difference's interval excludes zero."""
     if res is None:
         return NOT_COMPARABLE, "no results file"
-    vals = {r["method"]: r["ours"][key]["mean"] for r in res["rows"]}
-    known = {m: v for m, v in vals.items() if v is not None}
-    if "AdapGraspNet" not in known or len(known) < 2:
-        return NOT_COMPARABLE, "; ".join(f"{m} {_fmt(v)}" for m, v in vals.items())
-    best = (min if lower else max)(known, key=known.get)
-    return (SUPPORTED if best == "AdapGraspNet" else NOT_SUPPORTED), "; ".join(f"{m} {_fmt(v)}" for m, v in vals.items())
+    rows = {r["method"]: r for r in res["rows"]}
+    ours = rows.get("AdapGraspNet")
+    others = {m: r for m, r in rows.items() if m != "AdapGraspNet" and r["ours"][key]["mean"] is not None}
+    vals = "; ".join(f"{m} {_fmt(r['ours'][key]['mean'])}" for m, r in rows.items())
+    if ours is None or ours["ours"][key]["mean"] is None or not others:
+        return NOT_COMPARABLE, vals
+    verdicts, ev = [], []
+    for m, r in others.items():
+        d = _model_difference(r, ours, key) if lower else _model_difference(ours, r, key)  # > 0: AdapGraspNet ahead
+        verdicts.append(ci.verdict(d["lo"], d["hi"]))
+        ev.append(f"ahead of {m} by {_diff_text(d, '')}")
+    return ci.combine(verdicts), vals + " (" + "; ".join(ev) + ")"
+
+
+def _rate_claim(k1, n1, k2, n2, what: str) -> tuple[str, str]:
+    """"rate 1 > rate 2" with Newcombe's interval of the difference."""
+    d = ci.rate_difference(k1, n1, k2, n2)
+    return ci.verdict(d["lo"], d["hi"]), f"{what}: {k1}/{n1} vs {k2}/{n2}, difference {_diff_text(d)}"
+
+
+def _level_claim(k: int, n: int, floor: float) -> str:
+    """"the rate k / n is at least `floor` %": its Wilson interval above or below the floor."""
+    lo, hi = ci.wilson(k, n)
+    return ci.verdict(lo - floor, hi - floor)
 
 
 def _dn_claim(t3: dict | None) -> tuple[str, str]:
-    """DN ahead at every snapshot: higher GP, where the arm without DN keeps no prediction counting
-    as behind (its GP is undefined because it predicts nothing above the threshold)."""
+    """DN ahead at every snapshot: a higher GP, by an interval that excludes zero. Where the arm
+    without DN keeps no prediction its GP is undefined: if the DN arm keeps some, it counts as
+    ahead (the evidence says so), if neither keeps any the snapshot is not compared."""
     if t3 is None:
         return NOT_COMPARABLE, "no results file"
-    ev, ahead, compared = [], 0, 0
+    ev, verdicts = [], []
     for r in t3["rows"]:
         dn, no = r["dn"]["ours"]["gp"]["mean"], r["no_dn"]["ours"]["gp"]["mean"]
         top1 = [reproduce.summarize([run["metrics"]["top1"] for run in r[arm].get("runs", [])
                                      if run["metrics"].get("top1") is not None])["mean"] for arm in ("dn", "no_dn")]
-        ev.append(f"epoch {r['epoch']}: GP with {_fmt(dn)} vs without {_fmt(no)}, top-1 "
-                  f"{_fmt(None if top1[0] is None else 100 * top1[0])} vs {_fmt(None if top1[1] is None else 100 * top1[1])}")
+        text = (f"epoch {r['epoch']}: GP with {_fmt(dn)} vs without {_fmt(no)}, top-1 "
+                f"{_fmt(None if top1[0] is None else 100 * top1[0])} vs {_fmt(None if top1[1] is None else 100 * top1[1])}")
         if dn is None and no is None:
+            ev.append(text + " (neither keeps a prediction)")
             continue
-        compared += 1
-        ahead += dn is not None and (no is None or dn > no)
-    if compared == 0:
+        if no is None:
+            verdicts.append(SUPPORTED)
+            ev.append(text + " (the arm without DN keeps no prediction: behind)")
+            continue
+        if dn is None:
+            verdicts.append(CONTRADICTED)
+            ev.append(text + " (the DN arm keeps no prediction: behind)")
+            continue
+        d = _model_difference(r["dn"], r["no_dn"], "gp")
+        verdicts.append(ci.verdict(d["lo"], d["hi"]))
+        ev.append(text + f", difference {_diff_text(d)}")
+    if not verdicts:
         return NOT_COMPARABLE, "; ".join(ev)
-    return (SUPPORTED if ahead == compared else NOT_SUPPORTED), "; ".join(ev)
+    return ci.combine(verdicts), "; ".join(ev)
 
 
 def _claims(R: dict, src: dict) -> list[dict]:
@@ -210,46 +332,50 @@ def _claims(R: dict, src: dict) -> list[dict]:
     out = []
     v, ev = _best_is_adapgrasp(R.get("table1"), "fw_mae", lower=True)
     out.append(_claim("adapgrasp/table1/lowest-fw-mae", A, "AdapGraspNet has the lowest FW-MAE (Table I)",
-                      "our AdapGraspNet's FW-MAE is the lowest of the four models", v, ev, REPRODUCE_CHAPTER, src["table1"]))
+                      "our AdapGraspNet's FW-MAE is below each other model's by a 95 % interval that excludes zero",
+                      v, ev, REPRODUCE_CHAPTER, src["table1"]))
     v, ev = _best_is_adapgrasp(R.get("table1"), "fw_mre", lower=True)
     out.append(_claim("adapgrasp/table1/lowest-fw-mre", A, "AdapGraspNet has the lowest FW-MRE (Table I)",
-                      "our AdapGraspNet's FW-MRE is the lowest of the four models", v, ev, REPRODUCE_CHAPTER, src["table1"]))
+                      "our AdapGraspNet's FW-MRE is below each other model's by a 95 % interval that excludes zero",
+                      v, ev, REPRODUCE_CHAPTER, src["table1"]))
     v, ev = _best_is_adapgrasp(R.get("table2"), "gp", lower=False)
     out.append(_claim("adapgrasp/table2/highest-gp", A, "AdapGraspNet has the highest grasp precision (Table II)",
-                      "our AdapGraspNet's GP at score 0.5 is the highest of the four models", v, ev, REPRODUCE_CHAPTER,
-                      src["table2"]))
+                      "our AdapGraspNet's GP at score 0.5 is above each other model's by a 95 % interval that excludes "
+                      "zero", v, ev, REPRODUCE_CHAPTER, src["table2"]))
     v, ev = _dn_claim(R.get("table3"))
     out.append(_claim("adapgrasp/table3/dn-speeds-convergence", A,
                       "Grasp noise queries speed convergence (Table III)",
-                      "at every epoch snapshot the arm with noise queries has the higher GP (an arm that keeps "
-                      "no prediction counts as behind)", v, ev, DN_CHAPTER, src["table3"]))
+                      "at every epoch snapshot the arm with noise queries has the higher GP, by a 95 % interval that "
+                      "excludes zero (an arm that keeps no prediction counts as behind)", v, ev, DN_CHAPTER,
+                      src["table3"]))
     t4 = R.get("table4")
     if t4 is None:
         v, ev = NOT_COMPARABLE, "no results file"
     else:
-        gaps = {k: t4["rows"][k]["accuracy"] - 100.0 * p["success"] / p["trials"] for k, p in experiments.PAPER["table4"].items()}
-        v = SUPPORTED if all(g >= -LEVEL_TOLERANCE for g in gaps.values()) else NOT_SUPPORTED
-        ev = "; ".join(f"{k}: ours {t4['rows'][k]['accuracy']:.1f} % vs paper "
-                       f"{100.0 * experiments.PAPER['table4'][k]['success'] / experiments.PAPER['table4'][k]['trials']:.0f} %"
-                       for k in gaps)
+        verdicts, parts = [], []
+        for k, p in experiments.PAPER["table4"].items():
+            c, paper = t4["rows"][k], 100.0 * p["success"] / p["trials"]
+            verdicts.append(_level_claim(c["success"], c["trials"], paper - LEVEL_TOLERANCE))
+            lo, hi = ci.wilson(c["success"], c["trials"])
+            parts.append(f"{k}: ours {c['accuracy']:.1f} % [{lo:.1f}, {hi:.1f}] vs paper {paper:.0f} %")
+        v, ev = ci.combine(verdicts), "; ".join(parts)
     out.append(_claim("adapgrasp/table4/success-level", A,
                       "Algorithm 1 with AdapGraspNet grasps single and cluttered objects reliably (Table IV: 92 %, 88 %)",
-                      f"our success rates are at most {LEVEL_TOLERANCE:.0f} points below the paper's", v, ev, SIM_CHAPTER,
-                      src["table4"]))
+                      f"the 95 % interval of our success rate lies above {LEVEL_TOLERANCE:.0f} points below the paper's "
+                      f"(contradicted: below it)", v, ev, SIM_CHAPTER, src["table4"]))
     t5 = R.get("table5")
     if t5 is None:
         v, ev = NOT_COMPARABLE, "no results file"
     else:
-        w, wo = t5["rows"]["with"]["accuracy"], t5["rows"]["without"]["accuracy"]
-        v = SUPPORTED if w > wo else NOT_SUPPORTED
-        ev = f"with FGW & GAW {w:.1f} % vs without {wo:.1f} %"
+        w, wo = t5["rows"]["with"], t5["rows"]["without"]
+        v, ev = _rate_claim(w["success"], w["trials"], wo["success"], wo["trials"], "success with vs without FGW & GAW")
         o = R.get("table5-oracle")
         if o is not None:
             ev += (f" (control with the annotation as detector: {o['rows']['with']['accuracy']:.1f} % vs "
                    f"{o['rows']['without']['accuracy']:.1f} %)")
     out.append(_claim("adapgrasp/table5/fgw-gaw-raise-success", A, "FGW & GAW raise the grasp success rate (Table V)",
-                      "success with FGW & GAW is higher than with the model trained without them", v, ev, SIM_CHAPTER,
-                      src["table5"]))
+                      "success with FGW & GAW is above the model trained without them, by a 95 % interval of the "
+                      "difference that excludes zero", v, ev, SIM_CHAPTER, src["table5"]))
     f5 = R.get("fig5")
     if f5 is None:
         v, ev = NOT_COMPARABLE, "no results file"
@@ -257,48 +383,62 @@ def _claims(R: dict, src: dict) -> list[dict]:
         c = _figure_counts(f5)
         fgw = [k for k in c if k.endswith(", FGW")]
         others = [k for k in c if k not in fgw]
-        v = (SUPPORTED if fgw and all(c[fgw[0]]["damaged"] < c[k]["damaged"] for k in others) else NOT_SUPPORTED)
-        ev = "; ".join(f"{k}: {c[k]['damaged']} of {c[k]['trials']} damaged" for k in c)
+        if not fgw or not others:
+            v, ev = NOT_COMPARABLE, "; ".join(f"{k}: {c[k]['damaged']} of {c[k]['trials']} damaged" for k in c)
+        else:
+            res = [_rate_claim(c[k]["damaged"], c[k]["trials"], c[fgw[0]]["damaged"], c[fgw[0]]["trials"],
+                               f"damaged, {k} vs {fgw[0]}") for k in others]
+            v, ev = ci.combine(r[0] for r in res), "; ".join(r[1] for r in res)
     out.append(_claim("adapgrasp/fig5/fgw-prevents-damage", A, "Closing to the FGW spares fragile objects (Fig. 5)",
-                      "the compliant gripper closing to FGW damages fewer objects than either gripper without FGW", v, ev,
-                      SIM_CHAPTER, src["fig5"]))
+                      "the compliant gripper closing to FGW damages fewer objects than either gripper without FGW, by "
+                      "95 % intervals of the differences that exclude zero", v, ev, SIM_CHAPTER, src["fig5"]))
     f6 = R.get("fig6")
     if f6 is None:
         v, ev = NOT_COMPARABLE, "no results file"
     else:
         c = _figure_counts(f6)
-        v = SUPPORTED if c["with GAW"]["success"] > c["without GAW"]["success"] else NOT_SUPPORTED
-        ev = "; ".join(f"{k}: {c[k]['success']} of {c[k]['trials']} lifted and held" for k in c)
+        v, ev = _rate_claim(c["with GAW"]["success"], c["with GAW"]["trials"], c["without GAW"]["success"],
+                            c["without GAW"]["trials"], "lifted and held, with vs without GAW")
     out.append(_claim("adapgrasp/fig6/gaw-stabilises", A, "Grasping at high GAW (near the centre of mass) is more stable (Fig. 6)",
-                      "more grasps succeed with GAW than without", v, ev, SIM_CHAPTER, src["fig6"]))
+                      "more grasps succeed with GAW than without, by a 95 % interval of the difference that excludes "
+                      "zero", v, ev, SIM_CHAPTER, src["fig6"]))
     t1 = R.get("safety_table1")
     if t1 is None:
         v1 = v2 = NOT_COMPARABLE
         ev1 = ev2 = "no results file"
     else:
-        m = t1["models"]
-        v1 = SUPPORTED if all(x["overall"]["dpgc_r"] < x["overall"]["gc_r"] for x in m.values()) else NOT_SUPPORTED
-        ev1 = "; ".join(f"{n}: {x['overall']['gc_r']:.1f} -> {x['overall']['dpgc_r']:.1f} %" for n, x in m.items())
-        v2 = SUPPORTED if all(x["overall"]["dpg_acc"] > x["overall"]["g_acc"] for x in m.values()) else NOT_SUPPORTED
-        ev2 = "; ".join(f"{n}: {x['overall']['g_acc']:.1f} -> {x['overall']['dpg_acc']:.1f} %" for n, x in m.items())
+        r1, r2 = [], []
+        for n, x in t1["models"].items():
+            (a, na), (b, nb) = safety1_counts(x, "gc_r"), safety1_counts(x, "dpgc_r")
+            r1.append(_rate_claim(a, na, b, nb, f"{n}, collisions without vs with"))
+            (a, na), (b, nb) = safety1_counts(x, "dpg_acc"), safety1_counts(x, "g_acc")
+            r2.append(_rate_claim(a, na, b, nb, f"{n}, grasped with vs without"))
+        v1, ev1 = ci.combine(r[0] for r in r1), "; ".join(r[1] for r in r1)
+        v2, ev2 = ci.combine(r[0] for r in r2), "; ".join(r[1] for r in r2)
     out.append(_claim("safety/table1/dp-cuts-collisions", S, "Depth prioritization cuts collisions (Table I)",
-                      "DPGC-R is below GC-R for every detector", v1, ev1, SAFETY_CHAPTER, src["safety_table1"]))
+                      "for every detector DPGC-R is below GC-R, by a 95 % interval of the difference that excludes zero",
+                      v1, ev1, SAFETY_CHAPTER, src["safety_table1"]))
     out.append(_claim("safety/table1/dp-raises-accuracy", S, "Depth prioritization raises grasp accuracy (Table I)",
-                      "DPG-Acc is above G-Acc for every detector", v2, ev2, SAFETY_CHAPTER, src["safety_table1"]))
+                      "for every detector DPG-Acc is above G-Acc, by a 95 % interval of the difference that excludes "
+                      "zero", v2, ev2, SAFETY_CHAPTER, src["safety_table1"]))
     t2 = R.get("safety_table2")
     if t2 is None:
         v, ev = NOT_COMPARABLE, "no results file"
     else:
         paper = 10.0 * sum(clutter.PAPER_TABLE2["fpp_r"]) / len(clutter.PAPER_TABLE2["fpp_r"])
-        m = t2["models"]
-        ok = all(x["overall"]["stopped"] >= paper - LEVEL_TOLERANCE and x["overall"]["wrongful_stop"] == 0
-                 for x in m.values())
-        v = SUPPORTED if ok else NOT_SUPPORTED
-        ev = "; ".join(f"{n}: FPP-R {x['overall']['stopped']:.1f} %, wrongful stops {x['overall']['wrongful_stop']:.1f} %"
-                       for n, x in m.items()) + f" (paper FPP-R {paper:.0f} %)"
+        verdicts, parts = [], []
+        for n, x in t2["models"].items():
+            k, tests = safety2_counts(x, "stopped")
+            wrongful, _ = safety2_counts(x, "wrongful_stop")
+            verdicts.append(CONTRADICTED if wrongful else _level_claim(k, tests, paper - LEVEL_TOLERANCE))
+            lo, hi = ci.wilson(k, tests)
+            parts.append(f"{n}: FPP-R {k}/{tests} = {100.0 * k / tests:.1f} % [{lo:.1f}, {hi:.1f}], "
+                         f"wrongful stops {wrongful}")
+        v, ev = ci.combine(verdicts), "; ".join(parts) + f" (paper FPP-R {paper:.0f} %)"
     out.append(_claim("safety/table2/marker-stops-robot", S, "The marker gate stops the robot (Table II)",
-                      f"for every detector FPP-R is at most {LEVEL_TOLERANCE:.0f} points below the paper's and the gate "
-                      "never stops without a marker", v, ev, SAFETY_CHAPTER, src["safety_table2"]))
+                      f"for every detector the 95 % interval of FPP-R lies above {LEVEL_TOLERANCE:.0f} points below "
+                      "the paper's, and the gate never stops without a marker (a wrongful stop contradicts)", v, ev,
+                      SAFETY_CHAPTER, src["safety_table2"]))
     return out
 
 
@@ -336,7 +476,7 @@ def build(profile: str) -> dict:
 # Rendering (the book page)
 # ----------------------------------------------------------------------------------------------
 CLAIMS_HEADER = ("Claim", "Paper", "Verdict", "Rule", "Evidence (ours)", "Chapter")
-NUMBERS_HEADER = ("Method", "Quantity", "Paper", "Ours", "Ours − paper", "Unit")
+NUMBERS_HEADER = ("Method", "Quantity", "Paper", "Ours", "95 % interval (n)", "Ours − paper", "Unit")
 
 
 def _link(chapter: str) -> str:
@@ -347,6 +487,12 @@ def _value(v, std=None) -> str:
     if v is None:
         return "–"
     return f"{v:.2f} ± {std:.2f}" if std is not None else f"{v:.2f}"
+
+
+def _interval(r: dict) -> str:
+    if r.get("ours_lo") is None or r.get("ours_hi") is None:
+        return "–"
+    return f"[{r['ours_lo']:.2f}, {r['ours_hi']:.2f}] ({r['n_counted']})"
 
 
 def claims_markdown(report: dict) -> str:
@@ -369,7 +515,7 @@ def numbers_markdown(report: dict, paper_table: str) -> str:
     """The numbers of one paper table or figure as a Markdown table, with where they come from."""
     rows = [r for r in report["numbers"] if r["paper_table"] == paper_table]
     body = results.markdown_table(NUMBERS_HEADER, [
-        [r["method"], r["quantity"], _value(r["paper"]), _value(r["ours"], r["ours_std"]),
+        [r["method"], r["quantity"], _value(r["paper"]), _value(r["ours"], r["ours_std"]), _interval(r),
          _value(r["difference"]), r["unit"]] for r in rows])
     files = sorted({r["results_file"] for r in rows})
     return (f"**{paper_table}** (from {', '.join(f'`{f}`' for f in files)}; chapter {_link(rows[0]['chapter'])})"
@@ -394,7 +540,8 @@ def to_csv(report: dict) -> str:
         w.writerow({k: ("" if r.get(k) is None else r[k]) for k in CSV_COLUMNS})
     for c in report["claims"]:
         w.writerow({"kind": "claim", "id": c["id"], "paper_table": c["paper"], "quantity": c["claim"],
-                    "verdict": c["verdict"], "results_file": c["results_file"], "chapter": c["chapter"]})
+                    "verdict": c["verdict"], "evidence": c["evidence"], "results_file": c["results_file"],
+                    "chapter": c["chapter"]})
     return buf.getvalue()
 
 

@@ -233,3 +233,43 @@ def precision_at_recall(curve: dict, recall: float = 0.5) -> float:
         return float("nan")
     i = ok[np.argmax(t[ok])]
     return float(p[i])
+
+
+def best_f1(curve: dict) -> float:
+    """The highest F1 = 2 P R / (P + R) over the thresholds of a `pr_curve` (nan if none has both)."""
+    p = np.asarray([np.nan if v is None else v for v in curve["precision"]], dtype=np.float64)
+    r = np.asarray([np.nan if v is None else v for v in curve["recall"]], dtype=np.float64)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        f = np.where(p + r > 0, 2 * p * r / (p + r), np.nan)
+    return float(np.nanmax(f)) if np.isfinite(f).any() else float("nan")
+
+
+def top_k_quality(predictions, ground_truths) -> dict:
+    """Threshold-free quality of each image's top-|GT| predictions (as many as it has ground truths).
+
+    Returns rect_correct (share that pass the rectangle metric against some gt), gaw_given_rect
+    (share of those that also carry the gt's GAW level: the GAW half of GP), gp_correct (share that
+    are GP-correct) and fw_mae (px, over the GP-correct ones), all nan where nothing counts. Scores
+    of different training recipes live on different scales (a quality-focal model scores its
+    IoU), so a fixed threshold would compare them unfairly; the top-|GT| predictions do not.
+    """
+    preds, gts = _check(predictions, ground_truths)
+    n = n_rect = n_gp = 0
+    err = []
+    for (pg, ps), gg in zip(preds, gts):
+        if not len(gg):
+            continue
+        top = pg[np.argsort(-ps, kind="stable")[:len(gg)]]
+        n += len(gg)
+        if not len(top):
+            continue
+        dang = grasp.angle_diff(top[:, grasp.THETA][:, None], gg[:, grasp.THETA][None, :])
+        rect = (_prediction_iou(top, gg) > IOU_THRESHOLD) & (dang < ANGLE_THRESHOLD)
+        correct, best, _ = _match_image(top, gg)
+        n_rect += int(rect.any(axis=1).sum())
+        n_gp += int(correct.sum())
+        if correct.any():
+            err.append(np.abs(top[correct, grasp.FGW] - gg[best[correct], grasp.FGW]))
+    err = np.concatenate(err) if err else np.zeros(0)
+    return {"rect_correct": _ratio(n_rect, n), "gaw_given_rect": _ratio(n_gp, n_rect), "gp_correct": _ratio(n_gp, n),
+            "fw_mae": float(err.mean()) if len(err) else float("nan"), "n": n}

@@ -124,6 +124,25 @@ def evaluate(detector, data=None, split: str = "test", threshold: float = 0.5, b
     return {k: _plain(v) for k, v in res.items()}
 
 
+def recipe_scores(detector, dataset, batch_size: int = 8) -> dict:
+    """The scores that tell training recipes apart (chapter "Training on a CPU"), threshold-free:
+    GP at 50 % recall and best F1 (over every distinct score of the PR curve), top-1, and the
+    quality of each image's top-|GT| predictions (`metrics.top_k_quality`: rectangle-correct share,
+    GAW level given the rectangle, FW-MAE px over the GP-correct). Fractions; None where undefined.
+
+    `dataset`: an AdapGraspDataset at the detector's input size (e.g. the val split of a set of
+    another seed, or a Subset of the train split to tell underfitting from overfitting)."""
+    from adapgrasp_lite.core import metrics
+
+    preds, gts, _ = predict_split(detector, dataset=dataset, batch_size=batch_size)
+    curve = metrics.pr_curve(preds, gts)
+    q = metrics.top_k_quality(preds, gts)
+    res = {"images": len(gts), "gp_at_recall50": metrics.precision_at_recall(curve, 0.5),
+           "best_f1": metrics.best_f1(curve), "top1": metrics.top1_accuracy(preds, gts),
+           "rect_correct": q["rect_correct"], "gaw_given_rect": q["gaw_given_rect"], "fw_mae": q["fw_mae"]}
+    return {k: _plain(v) for k, v in res.items()}
+
+
 def _plain(v):
     """numpy scalars -> Python numbers; nan (a ratio with nothing to count) -> None, valid JSON."""
     if isinstance(v, (np.integer,)):
