@@ -182,7 +182,7 @@ def test_book_run_float64_replay_repeats_on_any_cpu(model, tag, opts, book_data)
     losses to REPLAY_RTOL (1e-10; two kernel sets measured 4e-15 apart, a changed loss weight or
     data order moves them by 1e-3 and more)."""
     recorded = _run_record(model, tag)["replay_float64"]["losses"]
-    assert len(recorded) == train.STEP_LOSSES
+    assert len(recorded) == artifacts.REPLAY_STEPS
     assert artifacts.replay_float64(artifacts.run_dir(model, "book", tag)) == pytest.approx(
         recorded, rel=artifacts.REPLAY_RTOL)
 
@@ -190,12 +190,12 @@ def test_book_run_float64_replay_repeats_on_any_cpu(model, tag, opts, book_data)
 @pytest.mark.parametrize("model,tag,opts", BOOK_RUNS, ids=[m + t for m, t, _ in BOOK_RUNS])
 def test_book_run_float64_replay_is_the_float32_run(model, tag, opts):
     """The replay and the float32 training describe the same run: equal first losses to float32
-    resolution, and the later ones within the drift of float32 round-off (measured <= 0.6 %)."""
+    resolution, and the later ones within the drift of float32 round-off (measured <= 0.52 %)."""
     rec = _run_record(model, tag)
     f32 = checkpoint.load_checkpoint(artifacts.run_dir(model, "book", tag) / "checkpoint.pt")["history"][0]["step_losses"]
     f64 = rec["replay_float64"]["losses"]
     assert f64[0] == pytest.approx(f32[0], rel=artifacts.LINK_STEP0_RTOL)
-    assert f64 == pytest.approx(f32, rel=artifacts.LINK_RTOL)
+    assert f64 == pytest.approx(f32[:len(f64)], rel=artifacts.LINK_RTOL)
     assert rec["kernels"]["cpu"] == rec["machine"]["cpu"]
 
 

@@ -134,13 +134,14 @@ def _metric_gap(a: dict, b: dict) -> float:
 # steps (same seed, data order, flips and noise; initial weights by `numerics.portable_init`), which
 # every x86 CPU repeats to ~1e-15 (measured under the emulated second kernel set). `run.json` keeps
 # the replay and the kernel fingerprint of the machine that trained (`numerics.kernel_fingerprint`).
+REPLAY_STEPS = 8         # steps replayed: float64 convolutions are slow (a baseline's 8 cost ~1 CPU-min)
 REPLAY_RTOL = 1e-10      # a replay on any CPU against the recorded one (measured: <= 4e-15)
 LINK_STEP0_RTOL = 1e-6   # the replay's first loss against the float32 run's (float32 resolution)
-LINK_RTOL = 0.05         # its 32 losses against the float32 ones (measured: <= 0.6 %, float32 drift)
+LINK_RTOL = 0.01         # its losses against the float32 ones (measured: <= 0.52 % over 8 steps)
 
 
 def replay_float64(run) -> list[float]:
-    """The float64 replay of the first `train.STEP_LOSSES` steps of the run folder `run`, from the
+    """The float64 replay of the first REPLAY_STEPS steps of the run folder `run`, from the
     settings its checkpoint records; the loss of each step."""
     import torch
 
@@ -148,7 +149,7 @@ def replay_float64(run) -> list[float]:
     from adapgrasp_lite.training import train
 
     s = checkpoint.load_checkpoint(Path(run) / "checkpoint.pt")["settings"]
-    steps = len(checkpoint.load_checkpoint(Path(run) / "checkpoint.pt")["history"][0]["step_losses"])
+    steps = REPLAY_STEPS
     before = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
