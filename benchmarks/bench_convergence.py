@@ -15,9 +15,10 @@ provenance block (command, dataset, commit, date). The ratios that matter are be
 of the same run: every variant of one call trains on the same machine under the same load.
 
 `--score-data DIR` scores every snapshot of each variant (and of `--runs`) threshold-free with
-`evaluate.recipe_scores` on DIR's `--score-split` (the search set: 300 val images of a seed the
-book does not use) and on `--train-images` of its own train split; `--score-only` scores runs that
-an earlier call trained into `--work`.
+`evaluate.recipe_scores` on DIR's `--score-split` splits together (the search set: the val, test
+and unseen splits of `adapgrasp data generate --images 1000 --seed 4242`, 300 images of a seed the
+book does not use) and on `--train-images` of its own train split; `--score-only` scores runs
+that an earlier call trained into `--work`.
 """
 from __future__ import annotations
 
@@ -79,10 +80,11 @@ def _train_one(job):
     return name, time.time() - t
 
 
-def score_run(run: Path, score_data: Path, split: str, train_images: int, data: Path) -> list[dict]:
+def score_run(run: Path, score_data: Path, splits, train_images: int, data: Path) -> list[dict]:
     """`evaluate.recipe_scores` of every snapshot of a run folder (checkpoint_epochNN.pt and the
-    final checkpoint.pt) on the `split` of `score_data` and on the first `train_images` images of
-    the run's own train split; each point also carries the CPU-seconds of training up to it."""
+    final checkpoint.pt) on the `splits` of `score_data` (together) and on the first
+    `train_images` images of the run's own train split; each point also carries the CPU-seconds
+    of training up to it."""
     import torch
 
     from adapgrasp_lite.data import datasets
@@ -102,7 +104,8 @@ def score_run(run: Path, score_data: Path, split: str, train_images: int, data: 
             continue
         seen.add(epoch)
         size = tuple(det.config["input_size"])
-        ev = datasets.AdapGraspDataset(score_data, split, input_size=size)
+        ev = torch.utils.data.ConcatDataset([datasets.AdapGraspDataset(score_data, sp, input_size=size)
+                                             for sp in splits])
         tr = torch.utils.data.Subset(datasets.AdapGraspDataset(data, "train", input_size=size),
                                      range(min(train_images, len(datasets.AdapGraspDataset(data, "train", input_size=size)))))
         points.append({"epoch": epoch, "cpu_s": cum.get(epoch, cpu.get(epoch)),
@@ -126,7 +129,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="results/bench_convergence.json")
     ap.add_argument("--score-data", default=None,
                     help="score every snapshot (evaluate.recipe_scores) on this dataset folder's --score-split")
-    ap.add_argument("--score-split", default="val")
+    ap.add_argument("--score-split", nargs="+", default=["val"], help="split(s) of --score-data, scored together")
     ap.add_argument("--train-images", type=int, default=100, help="train images scored beside it (underfitting)")
     ap.add_argument("--score-only", action="store_true",
                     help="train nothing: score the finished runs of --variants in --work, and --runs")
