@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from adapgrasp_lite.training import artifacts, results
-from adapgrasp_lite.core import profiles
+from adapgrasp_lite.core import intervals, profiles
 from adapgrasp_lite.util import errors
 from adapgrasp_lite.policy.execution import DEFAULT_THRESHOLD, RELATIVE, TOP_K, force_threshold
 from adapgrasp_lite.experiments.adapgrasp_trials import (ORACLE, TrialSpec, count_outcomes, make_scene,
@@ -276,9 +276,16 @@ def table5_markdown(t: dict) -> str:
     for v, name in (("without", "Without FGW&GAW"), ("with", "With FGW&GAW")):
         c, pp = t["rows"][v], PAPER["table5"][v]
         rows.append([name, c["unstable"], c["damaged"], c["success"], c["no_grasp"],
-                     f"{c['accuracy']:.1f} ({c['success']}/{c['trials']})",
+                     f"{c['accuracy']:.1f} ({c['success']}/{c['trials']})", _interval(c["success"], c["trials"]),
                      f"{100 * pp['success'] / pp['trials']:.1f} ({pp['success']}/{pp['trials']})"])
-    return results.markdown_table(["Method", "Unstable", "Damaged", "Success", "No grasp", "Accuracy (%)", "Paper (%)"], rows)
+    return results.markdown_table(["Method", "Unstable", "Damaged", "Success", "No grasp", "Accuracy (%)",
+                                   "95 % interval", "Paper (%)"], rows)
+
+
+def _interval(k: int, n: int) -> str:
+    """The Wilson 95 % interval of k / n in percent, 'lo–hi'."""
+    lo, hi = intervals.wilson(k, n)
+    return f"{lo:.1f}–{hi:.1f}"
 
 
 def table4_markdown(t: dict) -> str:
@@ -286,10 +293,10 @@ def table4_markdown(t: dict) -> str:
     for k, name in (("single", "Single object"), ("multi", "Multiple objects")):
         c, pp = t["rows"][k], PAPER["table4"][k]
         rows.append([name, c["success"], c["trials"] - c["success"], c["damaged"], c["unstable"], c["no_grasp"],
-                     f"{c['accuracy']:.1f} ({c['success']}/{c['trials']})",
+                     f"{c['accuracy']:.1f} ({c['success']}/{c['trials']})", _interval(c["success"], c["trials"]),
                      f"{100 * pp['success'] / pp['trials']:.0f} ({pp['success']}/{pp['trials']})"])
     return results.markdown_table(["Method", "Success", "Failure", "of which damaged", "unstable", "no grasp",
-                           "Accuracy (%)", "Paper (%)"], rows)
+                           "Accuracy (%)", "95 % interval", "Paper (%)"], rows)
 
 
 def figure_summary(f: dict) -> list:

@@ -28,7 +28,7 @@ from adapgrasp_lite.experiments.detectors import REFERENCE, make_detector
 from adapgrasp_lite.experiments.marker_sweep import marker_robustness
 from adapgrasp_lite.experiments.clutter_world import (HAND_SEED, MARKER_DICT, SCENE_SEED, ClutterWorld, GripperConfig, HandPose,
                                               SimFrame, WorldConfig, execute_grasp)
-from adapgrasp_lite.core import mechanics, profiles
+from adapgrasp_lite.core import intervals, mechanics, profiles
 from adapgrasp_lite.experiments import adapgrasp_trials
 
 # --- trials ------------------------------------------------------------------------------------------
@@ -281,8 +281,14 @@ def summarize_table1(plain: list, dp: list, attempts: int) -> dict:
 
 def _scenario_header(name: str, n: int) -> list[str]:
     """The heading and the header rows of one detector's per-scenario table (n scenarios)."""
-    return [f"**{name}**", "", "| Scenario | " + " | ".join(str(i + 1) for i in range(n)) + " | Overall (%) |",
-            "|---" * (n + 2) + "|"]
+    return [f"**{name}**", "", "| Scenario | " + " | ".join(str(i + 1) for i in range(n))
+            + " | Overall (%) | 95 % interval |", "|---" * (n + 3) + "|"]
+
+
+def _overall_cells(k: int, n: int) -> str:
+    """'52.0 | 42.3–61.5': the overall rate k / n in percent and its Wilson interval."""
+    lo, hi = intervals.wilson(k, n)
+    return f"{100.0 * k / max(n, 1):.1f} | {lo:.1f}–{hi:.1f}"
 
 
 def table1_markdown(t: dict) -> str:
@@ -294,7 +300,7 @@ def table1_markdown(t: dict) -> str:
                                 ("dpgc_r", "DPGC-R", "attempts"), ("dpg_acc", "DPG-Acc", "objects")):
             dens = [m["attempts"]] * n if den == "attempts" else m["objects"]
             cells = [f"{v}/{d}" for v, d in zip(m[key], dens)]
-            lines.append(f"| {label} | " + " | ".join(cells) + f" | {m['overall'][key]:.1f} |")
+            lines.append(f"| {label} | " + " | ".join(cells) + f" | {_overall_cells(sum(m[key]), sum(dens))} |")
         lines.append("")
     return "\n".join(lines)
 
@@ -346,7 +352,7 @@ def table2_markdown(t: dict) -> str:
                            ("missed_in_view", "marker wholly inside the image but missed"),
                            ("wrongful_stop", "wrongful stops (no marker)")):
             cells = [f"{v}/{d}" for v, d in zip(m[key], m["tests"])]
-            lines.append(f"| {label} | " + " | ".join(cells) + f" | {m['overall'][key]:.1f} |")
+            lines.append(f"| {label} | " + " | ".join(cells) + f" | {_overall_cells(sum(m[key]), sum(m['tests']))} |")
         lines.append("")
     return "\n".join(lines)
 
