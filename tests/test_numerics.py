@@ -178,12 +178,25 @@ def test_the_emulated_cpu_runs_other_kernels(both_cpus):
     assert np.allclose(here["float32"], there["float32"], rtol=1e-4, atol=1e-5)
 
 
+TIMINGS = {"inference_images_per_s", "wall_s"}
+
+
+def _numbers(obj):
+    """`obj` without its timings (which differ between any two runs)."""
+    if isinstance(obj, dict):
+        return {k: _numbers(v) for k, v in obj.items() if k not in TIMINGS}
+    if isinstance(obj, list):
+        return [_numbers(v) for v in obj]
+    return obj
+
+
 def test_table2_is_the_same_on_the_emulated_cpu(both_cpus):
     here, there = both_cpus
-    assert here["table2"] == there["table2"]
+    assert set(here["table2"]) == {"ggcnn", "grcnn", "tfgrasp", "adapgrasp"}
+    assert _numbers(here["table2"]) == _numbers(there["table2"])
 
 
 def test_a_safety_scene_is_the_same_on_the_emulated_cpu(both_cpus):
     here, there = both_cpus
-    assert here["scene"] == there["scene"]
+    assert _numbers(here["scene"]) == _numbers(there["scene"])
     assert here["scene"]["attempts"], "the scene made no attempt: it tests nothing"
