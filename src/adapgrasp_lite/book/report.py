@@ -90,39 +90,6 @@ def _row(paper_table, quantity, method, paper, ours, unit, source, chapter, std=
             "verdict": "", "results_file": source, "chapter": chapter}
 
 
-# ----------------------------------------------------------------------------------------------
-# Intervals of the numbers
-# ----------------------------------------------------------------------------------------------
-# metric -> (counts of a run: numerator, denominator) for the rates of Tables I-III
-RATE_COUNTS = {"gp": ("n_correct", "n_kept"), "recall": ("n_covered", "n_gt")}
-# metric -> (its spread key, the count it is a mean over, unit factor) for the mean errors
-MEAN_COUNTS = {"fw_mae": ("fw_mae_std", "n_correct", 1.0), "fw_mre": ("fw_mre_std", "n_correct", 100.0)}
-
-
-def metric_interval(runs: list, key: str, summary: dict) -> tuple[tuple | None, int | None]:
-    """((lo, hi), counted) of a Table I-III number: over seeds (t interval of the seed means) when
-    there are two or more, else from the one run's counts (Wilson for GP / recall, t for FW-MAE /
-    FW-MRE over the correct predictions); (None, None) where the run kept no counts."""
-    if summary.get("n", 0) >= 2:
-        return ci.mean_interval(summary["mean"], summary["std"], summary["n"]), summary["n"]
-    counts = (runs[0].get("counts") or {}) if runs else {}
-    if key in RATE_COUNTS:
-        k, n = (counts.get(c) for c in RATE_COUNTS[key])
-        if k is None or not n:
-            return None, None
-        return ci.wilson(k, n), int(n)
-    if key in MEAN_COUNTS:
-        sk, nk, f = MEAN_COUNTS[key]
-        sd, n = counts.get(sk), counts.get(nk)
-        if sd is None or not n or summary.get("mean") is None:
-            return None, None
-        return ci.mean_interval(summary["mean"], sd * f, int(n)), int(n)
-    return None, None
-
-
-# ----------------------------------------------------------------------------------------------
-# Numbers, table by table
-# ----------------------------------------------------------------------------------------------
 def _reproduce_numbers(res: dict, label: str, source: str) -> list[dict]:
     """Tables I-III of AdapGrasp from a `reproduce` results dict."""
     rows = []
@@ -131,14 +98,14 @@ def _reproduce_numbers(res: dict, label: str, source: str) -> list[dict]:
         for r in res["rows"]:
             for k, ours in r["ours"].items():
                 name = reproduce.COLUMNS[k][0] if k in reproduce.COLUMNS else "GP (%) at 50 % recall"
-                iv, counted = metric_interval(r.get("runs", []), k, ours)
+                iv, counted = reproduce.metric_interval(r.get("runs", []), k, ours)
                 rows.append(_row(label, name, r["method"], r["paper"].get(k), ours["mean"], units.get(k, "%"), source,
                                  REPRODUCE_CHAPTER, ours.get("std"), ours.get("n", 1), iv, counted))
     else:
         for r in res["rows"]:
             for arm, name in (("no_dn", "without noise queries"), ("dn", "with noise queries")):
                 for k, ours in r[arm]["ours"].items():
-                    iv, counted = metric_interval(r[arm].get("runs", []), k, ours)
+                    iv, counted = reproduce.metric_interval(r[arm].get("runs", []), k, ours)
                     rows.append(_row(label, f"{reproduce.COLUMNS[k][0]} at paper epoch {r['paper_epoch']} "
                                             f"(ours: {r['epoch']} of {r['epochs']})", f"AdapGraspNet {name}",
                                      r[arm]["paper"].get(k), ours["mean"], units.get(k, "%"), source,
@@ -254,12 +221,12 @@ def _model_difference(a: dict, b: dict, key: str) -> dict:
     if sa.get("n", 0) >= 2 and sb.get("n", 0) >= 2:
         return ci.mean_difference(sa["mean"], sa["std"], sa["n"], sb["mean"], sb["std"], sb["n"])
     ca, cb = _run_counts(a), _run_counts(b)
-    if key in RATE_COUNTS:
-        k, n = RATE_COUNTS[key]
+    if key in reproduce.RATE_COUNTS:
+        k, n = reproduce.RATE_COUNTS[key]
         if None in (ca.get(k), ca.get(n), cb.get(k), cb.get(n)):
             return {"value": math.nan, "lo": math.nan, "hi": math.nan}
         return ci.rate_difference(ca[k], ca[n], cb[k], cb[n])
-    sd, nk, f = MEAN_COUNTS[key]
+    sd, nk, f = reproduce.MEAN_COUNTS[key]
     if sa["mean"] is None or sb["mean"] is None or None in (ca.get(sd), cb.get(sd)):
         return {"value": math.nan, "lo": math.nan, "hi": math.nan}
     return ci.mean_difference(sa["mean"], ca[sd] * f, ca.get(nk), sb["mean"], cb[sd] * f, cb.get(nk))

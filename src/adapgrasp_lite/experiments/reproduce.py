@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from adapgrasp_lite.training import artifacts, results
-from adapgrasp_lite.core import profiles
+from adapgrasp_lite.core import intervals, profiles
 from adapgrasp_lite.models import registry
 from adapgrasp_lite.data import formats
 
@@ -118,6 +118,36 @@ def evaluate_checkpoint(path, data, pr_curve: bool = False) -> dict:
     return res
 
 
+# metric -> (counts of a run: numerator, denominator) for the rates of Tables I-III
+RATE_COUNTS = {"gp": ("n_correct", "n_kept"), "recall": ("n_covered", "n_gt")}
+# metric -> (its spread key, the count it is a mean over, unit factor) for the mean errors
+MEAN_COUNTS = {"fw_mae": ("fw_mae_std", "n_correct", 1.0), "fw_mre": ("fw_mre_std", "n_correct", 100.0)}
+
+
+def metric_interval(runs: list, key: str, summary: dict) -> tuple[tuple | None, int | None]:
+    """((lo, hi), counted) of a Table I-III number: over seeds (t interval of the seed means) when
+    there are two or more, else from the one run's counts (Wilson for GP / recall, t for FW-MAE /
+    FW-MRE over the correct predictions); (None, None) where the run kept no counts."""
+    if summary.get("n", 0) >= 2:
+        return intervals.mean_interval(summary["mean"], summary["std"], summary["n"]), summary["n"]
+    counts = (runs[0].get("counts") or {}) if runs else {}
+    if key in RATE_COUNTS:
+        k, n = (counts.get(c) for c in RATE_COUNTS[key])
+        if k is None or not n:
+            return None, None
+        return intervals.wilson(k, n), int(n)
+    if key in MEAN_COUNTS:
+        sk, nk, f = MEAN_COUNTS[key]
+        sd, n = counts.get(sk), counts.get(nk)
+        if sd is None or not n or summary.get("mean") is None:
+            return None, None
+        return intervals.mean_interval(summary["mean"], sd * f, int(n)), int(n)
+    return None, None
+
+
+# ----------------------------------------------------------------------------------------------
+# Numbers, table by table
+# ----------------------------------------------------------------------------------------------
 def summarize(values) -> dict:
     """{"values", "mean", "std" (sample, ddof=1; None for one value), "n"} over the finite values.
 
@@ -209,6 +239,15 @@ def _cell(s: dict | None, digits: int = 2) -> str:
     return txt + (f" ± {s['std']:.{digits}f}" if s.get("std") is not None else "")
 
 
+def _cell_interval(row: dict, key: str) -> str:
+    """'31.75 [27.6, 36.2]': our number with its 95 % interval (`metric_interval`) where it has one."""
+    iv, _ = metric_interval(row.get("runs", []), key, row["ours"][key])
+    text = _cell(row["ours"][key])
+    if iv is None or not all(np.isfinite(iv)):
+        return text
+    return f"{text} [{iv[0]:.1f}, {iv[1]:.1f}]"
+
+
 def _paper(v) -> str:
     return "–" if v is None else f"{v:.2f}"
 
@@ -271,7 +310,7 @@ def to_markdown(res: dict) -> str:
             head.append("GP (%) at 50 % recall, ours")
             lines[-2:] = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
         for r in res["rows"]:
-            cells = [r["method"]] + [c for k in keys for c in (_paper(r["paper"][k]), _cell(r["ours"][k]))]
+            cells = [r["method"]] + [c for k in keys for c in (_paper(r["paper"][k]), _cell_interval(r, k))]
             if extra:
                 cells.append(_cell(r["ours"].get("gp_at_recall50")))
             lines.append("| " + " | ".join(cells) + " |")
@@ -282,11 +321,13 @@ def to_markdown(res: dict) -> str:
         for r in res["rows"]:
             cells = [str(r["paper_epoch"]), f"{r['epoch']} of {r['epochs']}"]
             for arm in ("no_dn", "dn"):
-                cells += [c for k in keys for c in (_paper(r[arm]["paper"].get(k)), _cell(r[arm]["ours"][k]))]
+                cells += [c for k in keys for c in (_paper(r[arm]["paper"].get(k)), _cell_interval(r[arm], k))]
             lines.append("| " + " | ".join(cells) + " |")
     p = res["provenance"]
     lines += ["", f"Made by `{p['command']}` at commit `{p['git_commit']}` on {p['date']} "
-                  f"({p['wall_time_s']} s). Mean ± sample standard deviation over seeds where there are several."]
+                  f"({p['wall_time_s']} s). Mean ± sample standard deviation over seeds where there are several; "
+                  f"in brackets the 95 % interval (one seed: Wilson for GP and recall over the predictions, t for "
+                  f"FW-MAE and FW-MRE over the correct ones; several seeds: t over the seeds)."]
     return "\n".join(lines) + "\n"
 
 
