@@ -14,16 +14,20 @@ predict, every sim experiment and the chapters) runs
 
 Rounding differences of ~1e-16 to float32 (a relative step of 6e-8) leaves the same bits unless a
 value lies within ~1e-16 of a float32 rounding boundary: the outputs are the same on every x86
-CPU except with a probability of about 1e-9 per value (measured: all 12,000 outputs of 4 test
-images equal under two kernel sets, `tests/test_numerics.py`). The float64 copy is made once per
-state of the weights (a parameter's version counter changes with every optimiser step) and is
-never trained. Its cost is measured by `benchmarks/bench_inference.py` against float32.
+CPU except with a probability of about 1e-9 per value (measured: the predictions of the shipped
+AdapGraspNet, GG-CNN-M and TF-Grasp-M on 20 test images are the same bits under the default and the
+emulated kernels, while their float32 forwards differ; `tests/test_numerics.py` regenerates Table II
+and a safety scene under both). The float64 copy is made once per state of the weights (a
+parameter's version counter changes with every optimiser step) and is never trained. Its cost,
+3.2x a float32 forward for AdapGraspNet and up to 10.6x for the convolution-heavy baselines (no
+oneDNN path in float64), is measured by `benchmarks/bench_inference.py`.
 
 Training stays in float32 (the float64 cost would be paid on every step); how a shipped run is
 proven to come from this code on any CPU is `training.artifacts` (a float64 replay of its first
-steps) and `kernel_fingerprint` (when the exact float32 steps can be compared).
+steps, with initial weights from `portable_init`) and `kernel_fingerprint` (when the exact float32
+steps can be compared).
 
-`EMULATED_KERNELS` is the environment that makes this machine compute as another CPU would
+`emulated_kernels()` is the environment that makes this machine compute as another CPU would
 (plain ATen code, oneDNN at SSE4.1, MKL at SSE4.2, numpy without its AVX2 / AVX-512 kernels), for
 the tests that regenerate results under a second kernel set.
 """
