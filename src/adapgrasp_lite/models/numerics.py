@@ -107,20 +107,21 @@ _ONEDNN_ISAS = (
 
 
 def _cpuinfo() -> tuple[str, set]:
-    """(model name, flags) from /proc/cpuinfo; (platform.processor(), empty) where there is none."""
+    """(model name, flags) from /proc/cpuinfo; platform.processor() (or "unknown") and no flags
+    where it has none (the one place the project reads the CPU's name)."""
     try:
         text = open("/proc/cpuinfo").read()
     except OSError:
-        return platform.processor() or "unknown", set()
-    name, flags = "unknown", set()
+        text = ""
+    name, flags = None, set()
     for line in text.splitlines():
         key, _, value = line.partition(":")
         key = key.strip()
-        if key == "model name" and name == "unknown":
+        if key == "model name" and name is None:
             name = value.strip()
         elif key == "flags" and not flags:
             flags = set(value.split())
-    return name, flags
+    return name or platform.processor() or "unknown", flags
 
 
 def onednn_isa() -> str:

@@ -253,10 +253,9 @@ def ship_run(run: Path, data, threads: int = 1, wall_s: float | None = None, kee
         checkpoint.save_checkpoint(f, keep)
         files[f.name] = {"precision": "float16" if keep is half else "float32", "metric_gap": gap,
                          checkpoint.DIGEST_KEY: checkpoint.weights_sha256(keep["model"])}
-    try:
-        cpu = next(line.split(":", 1)[1].strip() for line in open("/proc/cpuinfo") if line.startswith("model name"))
-    except (OSError, StopIteration):
-        cpu = platform.processor()
+    from adapgrasp_lite.models import numerics
+
+    cpu = numerics.kernel_fingerprint()["cpu"]
     train_s = sum(float(r.get("epoch_time_s", 0.0)) for r in history)
     record = {
         "run": str(run.relative_to(home())) if run.is_relative_to(home()) else str(run),
