@@ -8,6 +8,8 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import signal
 import sys
 
 
@@ -38,7 +40,8 @@ def build_parser() -> argparse.ArgumentParser:
     g.set_defaults(func=_call("data.synth:generate_main"))
     s = data.add_parser("stats", help="counts and distributions of a dataset")
     s.add_argument("path")
-    s.add_argument("--plot", default=None, help="write the distribution figure to this PNG")
+    s.add_argument("--plot", default=None, help="write the distribution figure to this file (.png, .pdf, .svg, .jpg)")
+    s.add_argument("--force", action="store_true", help="replace an existing --plot file that is not one of ours")
     s.set_defaults(func=_call("data.synth:stats_main"))
 
     # --- model --------------------------------------------------------------
@@ -58,15 +61,17 @@ def build_parser() -> argparse.ArgumentParser:
     e = sub.add_parser("evaluate", help="GP, recall, FW-MAE, FW-MRE, top-1 of a checkpoint")
     e.add_argument("checkpoint")
     e.add_argument("--data", required=True)
-    e.add_argument("--split", default="test")
-    e.add_argument("--out", default=None, help="JSON file for the metrics")
+    e.add_argument("--split", default="test", help="train | val | test | unseen")
+    e.add_argument("--out", default=None, help="JSON file for the metrics (default RUN/metrics_SPLIT.json; - for stdout)")
+    e.add_argument("--force", action="store_true", help="replace an existing --out file that evaluate did not write")
     e.set_defaults(func=_call("training.evaluate:evaluate_main"))
     pr = sub.add_parser("predict", help="grasps for one image")
     pr.add_argument("checkpoint")
     pr.add_argument("image")
-    pr.add_argument("--out", default=None)
-    pr.add_argument("--draw", default=None)
+    pr.add_argument("--out", default=None, help="JSON file for the grasps (default, or -: stdout)")
+    pr.add_argument("--draw", default=None, help="PNG or JPEG file with the grasps drawn on the image")
     pr.add_argument("--threshold", type=float, default=0.5)
+    pr.add_argument("--force", action="store_true", help="replace existing --out/--draw files that predict did not write")
     pr.set_defaults(func=_call("training.evaluate:predict_main"))
 
     # --- reproduction -------------------------------------------------------
@@ -124,24 +129,56 @@ def _safe_streams() -> None:
             pass
 
 
+class Terminated(KeyboardInterrupt):
+    """SIGTERM, raised in the main thread like Ctrl-C so that every `finally` and atomic write
+    cleans up (no temporary file is left) and the command ends with status 143."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
+def _closed_streams() -> str | None:
+    """'standard output' or 'standard error' when that stream is closed (Python sets it None)."""
+    if sys.stderr is None:   # nowhere to report: keep the error lines from crashing, drop them
+        sys.stderr = open(os.devnull, "w")
+    return "standard output" if sys.stdout is None else None
+
+
 def main(argv=None) -> int:
-    """Parse `argv` and run the command; any failure is one line (`errors.fail`), never a traceback."""
+    """Parse `argv` and run the command; any failure is one line (`errors.fail`), never a traceback.
+    SIGINT and SIGTERM end a command with one line and status 130 / 143, cleaning up first."""
     from adapgrasp_lite.util import errors
 
+    closed = _closed_streams()
     args = build_parser().parse_args(argv)
     _safe_streams()
     name = _command_name(args)
+    if closed:
+        return errors.fail(name, f"{closed} is closed; redirect it (e.g. > /dev/null) to run the command")
+    previous = signal.signal(signal.SIGTERM, _on_sigterm) if _main_thread() else None
     try:
         rc = args.func(args)
+    except Terminated:
+        return errors.fail(name, "terminated (SIGTERM); nothing half-written is left: run it again to go on", 143)
     except KeyboardInterrupt:
-        return 130
+        return errors.fail(name, "interrupted; nothing half-written is left: run it again to go on", 130)
     except SystemExit:
         raise
     except Exception as e:  # the last net: one line naming what failed (ADAPGRASP_TRACEBACK=1 to see more)
         if errors.traceback_wanted():
             raise
         return errors.fail(name, e, 2 if isinstance(e, errors.UsageError) else 1)
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     return int(rc or 0)
+
+
+def _main_thread() -> bool:
+    import threading
+
+    return threading.current_thread() is threading.main_thread()
 
 
 if __name__ == "__main__":

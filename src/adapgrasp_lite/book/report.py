@@ -70,7 +70,24 @@ def _load(paths: dict[str, Path]) -> dict[str, dict]:
                 out[name] = json.loads(p.read_text())
             except json.JSONDecodeError as exc:
                 raise ValueError(f"{artifacts.project_relative(p)}: not valid JSON ({exc})") from exc
+            if not isinstance(out[name], dict):
+                raise ValueError(f"{artifacts.project_relative(p)}: not a results file (a JSON object), "
+                                 f"got a {type(out[name]).__name__}; regenerate it")
     return out
+
+
+_SHAPE_ERRORS = (KeyError, IndexError, TypeError, AttributeError, ValueError)
+
+
+def _named(source: str, fn, *args):
+    """`fn(*args)`, with a results file of an unexpected shape reported as one line naming it."""
+    from adapgrasp_lite.util import errors
+
+    try:
+        return fn(*args)
+    except _SHAPE_ERRORS as exc:
+        raise ValueError(f"{source}: not a results file of the expected shape ({errors.describe(exc)}); "
+                         f"regenerate it") from None
 
 
 def _num(v):
@@ -412,6 +429,13 @@ def _claims(R: dict, src: dict) -> list[dict]:
 # ----------------------------------------------------------------------------------------------
 # The report
 # ----------------------------------------------------------------------------------------------
+def _source(r: dict) -> dict:
+    """What the report records of one results file: its command, commit, date and checkpoints."""
+    prov = r.get("provenance", {})
+    return {"command": prov.get("command"), "git_commit": prov.get("git_commit"), "date": prov.get("date"),
+            "checkpoints": prov.get("checkpoints", {})}
+
+
 def build(profile: str) -> dict:
     """The report of `profile` from its results files: {"numbers", "claims", "sources", "profile"}."""
     paths = _sources(profile)
@@ -420,22 +444,21 @@ def build(profile: str) -> dict:
     numbers = []
     for t, label in (("table1", "AdapGrasp Table I"), ("table2", "AdapGrasp Table II"), ("table3", "AdapGrasp Table III")):
         if t in R:
-            numbers += _reproduce_numbers(R[t], label, src[t])
+            numbers += _named(src[t], _reproduce_numbers, R[t], label, src[t])
     if "table4" in R:
-        numbers += _count_rows(R["table4"], "table4", "AdapGrasp Table IV", src["table4"],
-                               {"single": "single object", "multi": "multiple objects"})
+        numbers += _named(src["table4"], _count_rows, R["table4"], "table4", "AdapGrasp Table IV", src["table4"],
+                          {"single": "single object", "multi": "multiple objects"})
     if "table5" in R:
-        numbers += _count_rows(R["table5"], "table5", "AdapGrasp Table V", src["table5"],
-                               {"without": "without FGW & GAW", "with": "with FGW & GAW"})
+        numbers += _named(src["table5"], _count_rows, R["table5"], "table5", "AdapGrasp Table V", src["table5"],
+                          {"without": "without FGW & GAW", "with": "with FGW & GAW"})
     for f, label in (("fig5", "AdapGrasp Fig. 5"), ("fig6", "AdapGrasp Fig. 6")):
         if f in R:
-            numbers += _figure_rows(R[f], label, src[f])
-    numbers += _safety_rows(R.get("safety_table1"), R.get("safety_table2"), src)
-    sources = {src[k]: {"command": r.get("provenance", {}).get("command"),
-                        "git_commit": r.get("provenance", {}).get("git_commit"),
-                        "date": r.get("provenance", {}).get("date"),
-                        "checkpoints": r.get("provenance", {}).get("checkpoints", {})} for k, r in sorted(R.items())}
-    return {"profile": profile, "numbers": numbers, "claims": _claims(R, src), "sources": sources,
+            numbers += _named(src[f], _figure_rows, R[f], label, src[f])
+    safety = " or ".join(src[k] for k in ("safety_table1", "safety_table2") if k in R) or "safety"
+    numbers += _named(safety, _safety_rows, R.get("safety_table1"), R.get("safety_table2"), src)
+    claims = _named(" or ".join(src[k] for k in sorted(R)) or "results", _claims, R, src)
+    sources = {src[k]: _named(src[k], _source, r) for k, r in sorted(R.items())}
+    return {"profile": profile, "numbers": numbers, "claims": claims, "sources": sources,
             "missing": sorted(src[k] for k in paths if k not in R)}
 
 
@@ -532,13 +555,16 @@ def write(profile: str, out_dir=None) -> dict:
 
 def main(args) -> int:
     """`adapgrasp report --profile P [--out DIR]`: write the report; 1 and one line on a bad results file."""
-    import sys
+    from adapgrasp_lite.util import errors, outputs
 
     try:
+        if args.out is not None:
+            outputs.Guard("report").folder("--out", args.out, longest_name="report.json")
         r = write(args.profile, args.out)
+    except errors.UsageError as exc:
+        return errors.fail("report", exc, 2)
     except ValueError as exc:
-        print(f"adapgrasp report: {exc}", file=sys.stderr)
-        return 1
+        return errors.fail("report", exc)
     counts = {v: sum(c["verdict"] == v for c in r["claims"]) for v in VERDICTS}
     print(f"report ({args.profile}): {len(r['numbers'])} numbers, {len(r['claims'])} claims "
           f"({', '.join(f'{n} {v}' for v, n in counts.items())}) -> {', '.join(r['files'])}")

@@ -19,14 +19,50 @@ META = "dataset.json"
 
 def read_meta(root):
     """The object in ROOT/dataset.json, or None when there is none; DatasetError naming the file
-    when it is not a JSON object."""
+    and the field when it does not follow the schema (`validate_meta`)."""
     f = Path(root) / META
     if not f.exists() and not f.is_symlink():
         return None
     obj = read_json(f)
+    validate_meta(obj, f)
+    return obj
+
+
+_HEX64 = set("0123456789abcdef")
+
+
+def validate_meta(obj, f) -> None:
+    """DatasetError naming the field unless `obj` is a manifest: an object with `settings` (an
+    object), `complete` (true or false), optional `regenerating` (true or false) and `counts` (an
+    object), and, once complete, `files`: {relative path: [size in bytes, hex SHA-256]}.
+
+    A malformed manifest is an error, never a skipped check: `{"complete": "yes", "files": 5}`
+    would otherwise switch the integrity check off."""
+    def bad(field, what):
+        raise DatasetError(f, key=field, message=f"{what}; not a dataset manifest (restore it, or generate "
+                                                 f"the dataset again into a new folder)")
+
     if not isinstance(obj, dict):
         raise DatasetError(f, message=f"must hold a JSON object, got {type(obj).__name__}")
-    return obj
+    if not isinstance(obj.get("settings"), dict):
+        bad("settings", "missing or not an object")
+    if not isinstance(obj.get("complete"), bool):
+        bad("complete", f"must be true or false, got {str(obj.get('complete'))[:20]!r}")
+    for key in ("regenerating",):
+        if key in obj and not isinstance(obj[key], bool):
+            bad(key, "must be true or false")
+    if "counts" in obj and not isinstance(obj["counts"], dict):
+        bad("counts", "must be an object")
+    files = obj.get("files")
+    if obj["complete"] and not isinstance(files, dict):
+        bad("files", "a complete dataset needs its file manifest (an object)")
+    for rel, rec in (files or {}).items() if isinstance(files, dict) else ():
+        parts = Path(rel).parts
+        if Path(rel).is_absolute() or ".." in parts or len(parts) != 2:
+            bad(f"files[{rel[:60]!r}]", "must be a path <folder>/<file> inside the dataset")
+        if not (isinstance(rec, list) and len(rec) == 2 and isinstance(rec[0], int) and not isinstance(rec[0], bool)
+                and rec[0] >= 0 and isinstance(rec[1], str) and len(rec[1]) == 64 and set(rec[1]) <= _HEX64):
+            bad(f"files[{rel[:60]!r}]", "must be [size in bytes, hex SHA-256]")
 
 
 def generate_command(root, meta: dict) -> str:
@@ -48,19 +84,22 @@ def file_record(path) -> list:
     return [len(data), hashlib.sha256(data).hexdigest()]
 
 
-def damaged_files(root, meta: dict, hashes: bool = True) -> list[tuple[str, str]]:
-    """(relative path, what is wrong) for each file of the manifest that is missing, not a regular
-    file, of another size or (with `hashes`) of other bytes than recorded."""
+def _selected(rel: str, folders) -> bool:
+    """Whether the manifest path `rel` lies in one of `folders` (all when None)."""
+    return folders is None or Path(rel).parts[0] in folders
+
+
+def damaged_files(root, meta: dict, hashes: bool = True, folders=None) -> list[tuple[str, str]]:
+    """(relative path, what is wrong) for each file of the manifest (in `folders`, e.g.
+    {"train_img", "train_label"}; all when None) that is missing, not a regular file, of another
+    size or (with `hashes`) of other bytes than recorded."""
     root = Path(root)
-    files = meta.get("files")
-    if not isinstance(files, dict):
-        return []
+    files = meta.get("files") or {}
     out = []
     for rel, rec in sorted(files.items()):
-        p = root / rel
-        if not (isinstance(rec, list) and len(rec) == 2):
-            out.append((rel, "bad manifest entry"))
+        if not _selected(rel, folders):
             continue
+        p = root / rel
         try:
             st = p.stat()
         except OSError:
@@ -81,9 +120,35 @@ def damaged_files(root, meta: dict, hashes: bool = True) -> list[tuple[str, str]
     return out
 
 
-def meta_problems(root, hashes: bool = True) -> list[str]:
+def unlisted_files(root, meta: dict, folders) -> list[str]:
+    """Relative paths of the visible files in `folders` (names under `root`) that the manifest
+    does not list: files the generator did not write (train would read them unverified)."""
+    root, files = Path(root), meta.get("files") or {}
+    out = []
+    for name in sorted(folders):
+        d = root / name
+        if d.is_dir():
+            out += [f"{name}/{p.name}" for p in sorted(d.iterdir())
+                    if not p.name.startswith(".") and f"{name}/{p.name}" not in files]
+    return out
+
+
+def split_folders(root, splits=None) -> set:
+    """Names of the `<split>_<kind>` folders of `root` (of `splits`; all splits when None)."""
+    from adapgrasp_lite.data.formats import SPLITS
+
+    splits = SPLITS if splits is None else tuple(splits)
+    root = Path(root)
+    if not root.is_dir():
+        return set()
+    return {p.name for p in root.iterdir() if p.is_dir() and "_" in p.name and p.name.split("_", 1)[0] in splits}
+
+
+def meta_problems(root, hashes: bool = True, folders=None) -> list[str]:
     """What `dataset.json` says is wrong with the folder, one line each (empty when nothing):
-    an unreadable dataset.json, an incomplete generation, damaged or missing files."""
+    an unreadable or malformed dataset.json, an incomplete generation, damaged or missing files,
+    files it does not list. `folders` (names like "train_img") restricts the file checks; all
+    split folders when None."""
     root = Path(root)
     try:
         meta = read_meta(root)
@@ -95,10 +160,13 @@ def meta_problems(root, hashes: bool = True) -> list[str]:
     if not meta.get("complete"):
         return [f"{f}: incomplete dataset (its generation was interrupted or is running); "
                 f"complete it with `{generate_command(root, meta)}`"]
-    bad = damaged_files(root, meta, hashes=hashes)
+    bad = damaged_files(root, meta, hashes=hashes, folders=folders)
     lines = [f"{root / rel}: {why} (manifest {META})" for rel, why in bad]
     if bad:
         lines.append(f"{f}: {len(bad)} file(s) missing or damaged; repair them with `{generate_command(root, meta)}`")
+    extra = unlisted_files(root, meta, split_folders(root) if folders is None else folders)
+    lines += [f"{root / rel}: not in the manifest {META} (the generator did not write it); remove it"
+              for rel in extra]
     return lines
 
 

@@ -3,7 +3,7 @@
 `AdapGraspDataset(root, split, input_size, hflip, seed)` yields (image (3, H, W) float32 in [0, 1],
 target {grasps (K, 7) float32 in original pixels, labels (K,), orig_size, image_id}); its flips are
 drawn from (seed, epoch, index). Label files are read with `data.formats`, whose DatasetError names
-the bad file; `verify_splits` decodes every image of the splits a command uses before its work.
+the bad file; `scan.require_valid` checks the splits a command uses before its work.
 """
 from __future__ import annotations
 
@@ -88,12 +88,6 @@ class AdapGraspDataset(torch.utils.data.Dataset):
     def set_epoch(self, epoch: int) -> None:
         self.epoch = int(epoch)
 
-    def verify_images(self) -> None:
-        """DatasetError naming the first image that is not a regular file or cannot be decoded:
-        `train` and `evaluate` call it before their work, so a bad image fails in seconds."""
-        for _, ip, _, _ in self.items:
-            _read_bgr(ip)
-
     def __len__(self) -> int:
         return len(self.items)
 
@@ -129,11 +123,3 @@ def collate(batch):
     """[(image (3, H, W), target)] -> (images (B, 3, H, W), [targets])."""
     images, targets = zip(*batch)
     return torch.stack(images), list(targets)
-
-
-def verify_splits(data, splits) -> None:
-    """Check the labels and decode every image of each split present (train always) before any
-    work: DatasetError naming the first bad file."""
-    for split in splits:
-        if split == "train" or ((Path(data) / f"{split}_img").is_dir() and (Path(data) / f"{split}_label").is_dir()):
-            AdapGraspDataset(data, split, input_size=(1, 1)).verify_images()

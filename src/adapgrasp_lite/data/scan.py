@@ -27,6 +27,30 @@ def _image_size(path: Path):
     return (None, "unreadable image") if im is None else (im.shape[:2], None)
 
 
+class InvalidDataset(ValueError):
+    """`data check` found problems: `problems` lists them, one line each; the message is the
+    first with the count of the others and the command that lists them all."""
+
+    def __init__(self, root, problems):
+        self.problems = list(problems)
+        super().__init__(f"{self.problems[0]} (and {len(self.problems) - 1} more problem(s); "
+                         f"see `adapgrasp data check {root}`)" if len(self.problems) > 1 else self.problems[0])
+
+
+def require_valid(root, splits) -> None:
+    """The check `train` and `evaluate` run before their work: `data check`'s scan of the splits
+    they read (each present one; "train" must be there), with the manifest's sizes and SHA-256 of
+    their image and label files. InvalidDataset with the first problem otherwise."""
+    root = Path(root)
+    splits = [s for s in splits if s == "train" or (root / f"{s}_img").is_dir() or (root / f"{s}_label").is_dir()]
+    if "train" in splits and not (root / "train_label").is_dir() and not (root / "train_img").is_dir():
+        raise InvalidDataset(root, [f"{root / 'train_label'}: missing: split 'train' needs train_img/ and "
+                                    f"train_label/"])
+    problems = _scan(root, splits=splits, kinds=("img", "label"))[0]
+    if problems:
+        raise InvalidDataset(root, problems)
+
+
 def scan_dataset(root) -> list[str]:
     """Check an AdapGraspDataset-layout folder; returns every problem, one line each.
 
@@ -39,8 +63,10 @@ def scan_dataset(root) -> list[str]:
     return _scan(root)[0]
 
 
-def _scan(root) -> tuple[list[str], dict]:
-    """`scan_dataset` plus counts {images, objects, grasps} over the valid image/label pairs."""
+def _scan(root, splits=None, kinds=None) -> tuple[list[str], dict]:
+    """`scan_dataset` plus counts {images, objects, grasps} over the valid image/label pairs.
+    `splits` restricts the scan (all when None), `kinds` the manifest's folders (e.g. ("img",
+    "label"): those of the scanned splits only)."""
     root = Path(root)
     problems: list[str] = []
     counts = {"images": 0, "objects": 0, "grasps": 0}
@@ -49,7 +75,7 @@ def _scan(root) -> tuple[list[str], dict]:
     sizes: dict[Path, tuple] = {}
     labelled = []  # (label path, grasps, objects, image path)
     found = False
-    for split in SPLITS:
+    for split in SPLITS if splits is None else splits:
         img_dir, lab_dir = root / f"{split}_img", root / f"{split}_label"
         if not img_dir.is_dir() and not lab_dir.is_dir():
             continue
@@ -87,7 +113,10 @@ def _scan(root) -> tuple[list[str], dict]:
                 labelled.append((lp, obj, g, n_obj, images[stem]))
     if not found:
         problems.append(f"{root}: no {'/'.join(SPLITS)} folders (<split>_img/ and <split>_label/)")
-    problems.extend(meta_problems(root, hashes=True))
+    folders = None if splits is None and kinds is None else {
+        f"{sp}_{k}" for sp in (SPLITS if splits is None else splits) for k in (kinds or ("img", "label", "depth",
+                                                                                            "mask", "scene"))}
+    problems.extend(meta_problems(root, hashes=True, folders=folders))
     # The common image size is the most frequent one; others are reported.
     if sizes:
         values = list(sizes.values())

@@ -110,8 +110,13 @@ def main(args) -> int:
         return errors.fail("sim", str(e), 2)
     if getattr(args, "trials", None) is not None and args.trials < 1:
         return errors.fail("sim", f"--trials must be >= 1, got {args.trials}", 2)
-    if getattr(args, "workers", 2) is not None and args.workers < 1:
-        return errors.fail("sim", f"--workers must be >= 1, got {args.workers}", 2)
+    if getattr(args, "workers", 2) is not None:
+        from adapgrasp_lite.util import workers
+
+        try:
+            workers.cap(args.workers)
+        except errors.UsageError as e:
+            return errors.fail("sim", e, 2)
     model = getattr(args, "model", None)
     if model is not None and model != ORACLE and not Path(model).is_file():
         return errors.fail("sim", f"--model {model}: no such checkpoint file (or '{ORACLE}' for the annotation control)", 2)

@@ -249,8 +249,10 @@ def run_trials(specs, workers: int = 2, progress: bool = True, desc: str = "tria
     # fork where available: a spawned worker re-imports torch (seconds on a loaded 2-core machine).
     # PyTorch resets its intra-op thread pool in a forked child (pthread_atfork), as DataLoader
     # workers rely on; the child runs one thread (`_init_worker`).
-    ctx = mp.get_context("fork" if "fork" in mp.get_all_start_methods() else "spawn")
-    with ctx.Pool(min(workers, len(specs)), initializer=_init_worker) as pool:
+    from adapgrasp_lite.util import workers as _workers
+
+    start = "fork" if "fork" in mp.get_all_start_methods() else "spawn"
+    with _workers.pool(min(workers, len(specs)), initializer=_init_worker, context=start) as pool:
         it = pool.imap(run_trial, specs, chunksize=1)
         return list(tqdm(it, total=len(specs), desc=desc, disable=not progress))
 

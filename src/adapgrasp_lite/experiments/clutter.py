@@ -233,10 +233,10 @@ def _map(jobs, workers: int, desc: str, progress: bool):
     in_process = callable(spec) or (isinstance(spec, dict) and any(callable(d) for d in spec.values()))
     if workers <= 1 or len(jobs) <= 1 or in_process:
         return [_job(j) for j in tqdm(jobs, desc=desc, disable=not progress)]
-    import multiprocessing as mp
-
     # spawn: a forked child of a process that already ran torch can deadlock in its thread pool
-    with mp.get_context("spawn").Pool(min(workers, len(jobs)), initializer=_init_worker) as pool:
+    from adapgrasp_lite.util import workers as _workers
+
+    with _workers.pool(min(workers, len(jobs)), initializer=_init_worker) as pool:
         return list(tqdm(pool.imap(_job, jobs, chunksize=1), total=len(jobs), desc=desc, disable=not progress))
 
 

@@ -23,7 +23,6 @@ times.
 from __future__ import annotations
 
 import os
-import sys
 import time
 from pathlib import Path
 
@@ -389,20 +388,20 @@ def main(args) -> int:
 
         return experiments.main(argparse.Namespace(experiment=table, model=None, profile=args.profile,
                                                    trials=None, workers=2))
+    from adapgrasp_lite.util import errors
+
     if table != "all" and table not in TABLES:
-        print(f"error: unknown table {table!r}; choose one of {', '.join(TABLES)} or all", file=sys.stderr)
-        return 2
+        return errors.fail("reproduce", f"unknown table {table!r}; choose one of "
+                                        f"{', '.join((*TABLES, 'all', *SIM_EXPERIMENTS))}", 2)
     if args.profile not in profiles.PROFILES:
-        print(f"error: unknown profile {args.profile!r}; choose one of {', '.join(profiles.NAMES)}", file=sys.stderr)
-        return 2
+        return errors.fail("reproduce", f"unknown profile {args.profile!r}; choose one of "
+                                        f"{', '.join(profiles.NAMES)}", 2)
     if args.seeds < 1:
-        print(f"error: --seeds must be >= 1, got {args.seeds}", file=sys.stderr)
-        return 2
+        return errors.fail("reproduce", f"--seeds must be >= 1, got {args.seeds}", 2)
     try:
         res = run(table, args.profile, args.seeds, progress=True)
     except (FileNotFoundError, CheckpointError, ValueError) as e:
-        print(f"error: {e}", file=sys.stderr)
-        return 1
+        return errors.fail("reproduce", e)
     for t, r in res.items():
         print(to_markdown(r))
         print(f"wrote {results_dir(args.profile) / (t + '.json')} and .md\n")

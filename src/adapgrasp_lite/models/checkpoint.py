@@ -28,6 +28,9 @@ class CheckpointError(ValueError):
 
 
 DIGEST_KEY = "weights_sha256"
+# The paper-scale AdapGraspNet with its AdamW state is well under 1 GiB; a larger file is refused
+# before it is read into memory.
+MAX_CHECKPOINT_BYTES = 4 << 30
 
 
 def weights_sha256(state: dict) -> str:
@@ -91,11 +94,24 @@ def resolve_checkpoint(path) -> Path:
 
 def load_checkpoint(path) -> dict:
     """Load one of our checkpoints with `weights_only=True`; a clear CheckpointError otherwise."""
+    import io
+    import os
+
     path = resolve_checkpoint(path)
-    if not zipfile.is_zipfile(path):  # torch.save writes a zip archive
+    if not fileio.is_regular(path):   # a FIFO would block the reader forever, a device never end
+        raise CheckpointError(f"{path} is not a regular file (a checkpoint is a torch.save archive)")
+    if os.stat(path).st_size > MAX_CHECKPOINT_BYTES:
+        raise CheckpointError(f"{path} is {os.stat(path).st_size / 2**30:.1f} GiB, larger than any "
+                              f"checkpoint of ours ({MAX_CHECKPOINT_BYTES >> 30} GiB at most)")
+    try:
+        data = io.BytesIO(fileio.read_bytes(path))   # the bytes of the regular file, never blocking
+    except OSError as e:
+        raise CheckpointError(f"{path} cannot be read ({e.strerror or e})") from None
+    if not zipfile.is_zipfile(data):  # torch.save writes a zip archive
         raise CheckpointError(f"{path} is not a readable torch checkpoint (not a torch.save archive)")
     try:
-        ck = torch.load(path, map_location="cpu", weights_only=True)
+        data.seek(0)
+        ck = torch.load(data, map_location="cpu", weights_only=True)
     except pickle.UnpicklingError as e:
         why = re.search(r"Unsupported global: GLOBAL (\S+)", str(e))
         raise CheckpointError(f"{path} is not an adapgrasp-lite checkpoint: it holds Python objects that "

@@ -319,8 +319,6 @@ def prepare(profile: str, jobs: int = 2, train: bool = False, only=None) -> None
     trained in `jobs` single-thread processes and finished runs reused. Runs the longest jobs
     (AdapGraspNet) first so the pool ends together. `only` restricts to these run names.
     """
-    import multiprocessing as mp
-
     names = run_names()
     bad = sorted(set(only or ()) - set(names))
     if bad:
@@ -336,13 +334,22 @@ def prepare(profile: str, jobs: int = 2, train: bool = False, only=None) -> None
         for job in todo:
             print(_prepare_one(job), flush=True)
         return
-    with mp.get_context("spawn").Pool(jobs, maxtasksperchild=1) as pool:
+    from adapgrasp_lite.util import workers
+
+    with workers.pool(jobs, maxtasksperchild=1) as pool:
         for line in pool.imap_unordered(_prepare_one, todo):
             print(line, flush=True)
 
 
 def prepare_main(args) -> int:
+    """`adapgrasp prepare --profile P [--jobs N] [--train] [--only ...]`; one line on failure."""
+    from adapgrasp_lite.util import errors, workers
+
     t = time.time()
+    try:
+        workers.cap(args.jobs, "--jobs")
+    except errors.UsageError as e:
+        return errors.fail("prepare", e, 2)
     try:
         prepare(args.profile, jobs=args.jobs, train=args.train, only=args.only)
     except (ShippedCheckpointError, ValueError) as e:

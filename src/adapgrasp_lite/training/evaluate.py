@@ -25,7 +25,6 @@ from adapgrasp_lite.models.checkpoint import (
     load_checkpoint,
     resolve_checkpoint,
 )
-from adapgrasp_lite.data import dataset_json
 
 METRIC_KEYS = ("gp", "recall", "fw_mae", "fw_mre", "top1")
 METRIC_NAMES = {"gp": "GP (%)", "recall": "recall (%)", "fw_mae": "FW-MAE (px)", "fw_mre": "FW-MRE (%)",
@@ -165,41 +164,51 @@ def format_metrics(res: dict) -> str:
 
 
 def evaluate_main(args) -> int:
-    """`adapgrasp evaluate CHECKPOINT --data DIR --split S [--out FILE]`.
+    """`adapgrasp evaluate CHECKPOINT --data DIR --split S [--out FILE | -] [--force]`.
 
-    The checkpoint, the dataset folder (complete, the split present) and the output file are
-    checked before any inference; every failure is one line (`errors.fail`)."""
-    from adapgrasp_lite.data import datasets
-    from adapgrasp_lite.util import errors
+    The split name, the output (never an input, never inside the dataset, never a file that
+    evaluate did not write unless --force: `outputs.Guard`), the checkpoint and the dataset
+    (`data check`'s scan of the split, `scan.require_valid`) are checked before any inference;
+    every failure is one line (`errors.fail`). `--out -` prints the metrics JSON on stdout."""
+    from adapgrasp_lite.data import scan
+    from adapgrasp_lite.data.formats import SPLITS
+    from adapgrasp_lite.util import errors, outputs
     from adapgrasp_lite.training import results
 
     started = time.time()
     cmd = "evaluate"
+    if args.split not in SPLITS:
+        return errors.fail(cmd, f"--split must be one of {', '.join(SPLITS)}, got {args.split!r}", 2)
     try:
-        det = load_detector(args.checkpoint)
+        ck_path = resolve_checkpoint(args.checkpoint)
         data = Path(args.data)
         if not data.is_dir():
             return errors.fail(cmd, f"dataset folder does not exist ({data})" if not data.exists()
                                else f"dataset folder is not a folder ({data})")
-        dataset_json.require_complete(data)
+        out = args.out if args.out else ck_path.parent / f"metrics_{args.split}.json"
+        out = outputs.Guard(cmd, inputs={"CHECKPOINT": ck_path, "--data": data},
+                            force=getattr(args, "force", False)).file("--out", out, mark=outputs.marker(cmd))
+        det = load_detector(ck_path)
         info = det.checkpoint_info
-        out = Path(args.out) if args.out else Path(info["path"]).parent / f"metrics_{args.split}.json"
-        fileio.check_output_file(out)
-
-        datasets.verify_splits(data, [args.split]) if args.split == "train" else \
-            datasets.AdapGraspDataset(data, args.split, input_size=(1, 1)).verify_images()
+        scan.require_valid(data, [args.split])
         res = evaluate(det, data, args.split)
     except (FileNotFoundError, CheckpointError, ValueError) as e:
         return errors.fail(cmd, e)
+    res["written_by"] = outputs.marker(cmd)
     res["checkpoint"] = {"path": str(args.checkpoint), "model": info["model_name"], "epoch": info["epoch"]}
     res["provenance"] = results.provenance(
         f"adapgrasp evaluate {args.checkpoint} --data {args.data} --split {args.split}",
         info["settings"].get("profile", "?"), info["settings"].get("seed", 0), data_dir=args.data, started=started)
-    fileio.write_json(out, res)
+    report = sys.stdout if out is not None else sys.stderr   # stdout carries the JSON with --out -
+    if out is None:
+        print(json.dumps(res, indent=1, sort_keys=True))
+    else:
+        fileio.write_json(out, res)
     print(f"{info['model_name']} epoch {info['epoch']} on {args.split} ({res['images']} images, "
-          f"threshold {res['threshold']})")
-    print(format_metrics(res))
-    print(f"wrote {out}")
+          f"threshold {res['threshold']})", file=report)
+    print(format_metrics(res), file=report)
+    if out is not None:
+        print(f"wrote {out}", file=report)
     return 0
 
 
@@ -255,39 +264,46 @@ def prediction_json(pred: dict) -> dict:
                        "score, label (category id, -1 where the model has none)"}
 
 
+DRAW_TYPES = (".png", ".jpg", ".jpeg")   # the drawings carry our marker (fileio.imwrite comment)
+
+
 def predict_main(args) -> int:
-    """`adapgrasp predict CHECKPOINT IMAGE [--out grasps.json] [--draw out.png] [--threshold T]`."""
+    """`adapgrasp predict CHECKPOINT IMAGE [--out grasps.json | -] [--draw out.png] [--threshold T]
+    [--force]`: the outputs are checked (`outputs.Guard`: never an input, never inside a dataset,
+    never a file that predict did not write unless --force) before the image is read."""
     import math
 
     import cv2
 
-    from adapgrasp_lite.util import errors
+    from adapgrasp_lite.util import errors, outputs
 
     cmd = "predict"
     if not (isinstance(args.threshold, float) and math.isfinite(args.threshold) and 0.0 <= args.threshold <= 1.0):
         return errors.fail(cmd, f"--threshold must be a number in [0, 1], got {args.threshold}", 2)
+    if args.draw and (str(args.draw) == outputs.STDOUT or Path(args.draw).suffix.lower() not in DRAW_TYPES):
+        return errors.fail(cmd, f"cannot draw to a file with the extension {Path(args.draw).suffix!r}; use "
+                                f"{', '.join(DRAW_TYPES)} (--draw {args.draw})", 2)
     try:
-        if args.draw and not fileio.image_writer_for(args.draw):
-            return errors.fail(cmd, f"cannot draw to a file with the extension {Path(args.draw).suffix!r}; "
-                                    f"use .png or .jpg (--draw {args.draw})", 2)
-        for o in (args.out, args.draw):
-            if o:
-                fileio.check_output_file(o)
+        ck_path = resolve_checkpoint(args.checkpoint)
+        guard = outputs.Guard(cmd, inputs={"CHECKPOINT": ck_path, "IMAGE": args.image},
+                              force=getattr(args, "force", False))
+        out = guard.file("--out", args.out, mark=outputs.marker(cmd))
+        draw = guard.file("--draw", args.draw, mark=outputs.marker(f"{cmd} --draw")) if args.draw else None
         image = read_image(args.image)
-        det = load_detector(args.checkpoint)
+        det = load_detector(ck_path)
         pred = predict_image(det, image, threshold=args.threshold)
     except (FileNotFoundError, CheckpointError, ValueError) as e:
         return errors.fail(cmd, e)
     doc = {"checkpoint": str(args.checkpoint), "image": str(args.image), "image_size": list(image.shape[:2]),
-           "threshold": args.threshold, **prediction_json(pred)}
-    if args.out:
-        fileio.write_json(args.out, doc)
+           "threshold": args.threshold, "written_by": outputs.marker(cmd), **prediction_json(pred)}
+    if out is not None:
+        fileio.write_json(out, doc)
     else:
         print(json.dumps(doc, indent=1))
-    if args.draw:
+    if draw is not None:
         drawn = grasp.draw_grasps(image, pred["grasps"]) if len(pred["grasps"]) else image.copy()
-        fileio.imwrite(args.draw, cv2.cvtColor(drawn, cv2.COLOR_RGB2BGR))
+        fileio.imwrite(draw, cv2.cvtColor(drawn, cv2.COLOR_RGB2BGR), comment=outputs.marker(f"{cmd} --draw"))
     print(f"{len(pred['grasps'])} grasps with score >= {args.threshold}"
-          + (f"; wrote {args.out}" if args.out else "") + (f"; drew {args.draw}" if args.draw else ""),
+          + (f"; wrote {out}" if out is not None else "") + (f"; drew {draw}" if draw is not None else ""),
           file=sys.stderr)
     return 0

@@ -105,9 +105,53 @@ def _seed_epoch(seed: int, epoch: int, rank: int) -> None:
     random.seed(s)
 
 
-def _settings_diff(a: dict, b: dict) -> list[str]:
-    keys = sorted(set(a) | set(b))
-    return [f"{k}: {a.get(k)!r} != {b.get(k)!r}" for k in keys if a.get(k) != b.get(k)]
+def _short(v, limit: int = 40) -> str:
+    r = repr(v)
+    return r if len(r) <= limit else r[:limit - 3] + "..."
+
+
+def _settings_diff(a: dict, b: dict, prefix: str = "") -> list[str]:
+    """The fields in which two settings differ, each `field.path: old != new` with short values
+    (nested dicts are compared field by field, so a mismatch names its field, not whole dicts)."""
+    out = []
+    for k in sorted(set(a) | set(b), key=str):
+        x, y = a.get(k), b.get(k)
+        if x == y:
+            continue
+        if isinstance(x, dict) and isinstance(y, dict):
+            out += _settings_diff(x, y, f"{prefix}{k}.")
+        else:
+            out.append(f"{prefix}{k}: {_short(x)} != {_short(y)}")
+    return out
+
+
+def _diff_line(diff: list[str], limit: int = 200) -> str:
+    """`diff` joined by '; ' within about `limit` characters, with the count of those left out."""
+    shown, n = [], 0
+    for d in diff:
+        if shown and n + len(d) > limit:
+            break
+        shown.append(d)
+        n += len(d) + 2
+    rest = len(diff) - len(shown)
+    return "; ".join(shown) + (f"; and {rest} more field(s)" if rest else "")
+
+
+def env_int(name: str, default: int) -> int:
+    """The integer environment variable `name` (torchrun's WORLD_SIZE, RANK, LOCAL_RANK), or
+    `default` when unset; UsageError naming the variable when it is not a non-negative integer."""
+    from adapgrasp_lite.util.errors import UsageError
+
+    raw = os.environ.get(name)
+    if raw is None or raw.strip() == "":
+        return default
+    try:
+        v = int(raw)
+    except ValueError:
+        v = -1
+    if v < 0:
+        raise UsageError(f"the environment variable {name} must be a non-negative integer, got {raw[:40]!r}")
+    return v
 
 
 def _jsonable(obj):
@@ -178,13 +222,13 @@ def _to_device(targets, device):
 
 def _dist_setup():
     """(rank, world, device); initialises torch.distributed under torchrun (WORLD_SIZE > 1)."""
-    world = int(os.environ.get("WORLD_SIZE", "1"))
+    world = env_int("WORLD_SIZE", 1)
     if world > 1 and not torch.distributed.is_initialized():
         backend = "nccl" if torch.cuda.is_available() else "gloo"
         torch.distributed.init_process_group(backend=backend)
     rank = torch.distributed.get_rank() if world > 1 else 0
     if torch.cuda.is_available():
-        local = int(os.environ.get("LOCAL_RANK", "0"))
+        local = env_int("LOCAL_RANK", 0)
         torch.cuda.set_device(local)
         device = torch.device("cuda", local)
     else:
@@ -259,7 +303,7 @@ def run_settings(model: str, data, config="cpu", profile: str = "book", epochs: 
 
 # Files of a run folder that `--force` (and `replace_other`) remove before training anew.
 RUN_FILES = ("checkpoint.pt", "checkpoint_epoch*.pt", "log.jsonl", "run.json", "metrics_*.json",
-             ".checkpoint*.pt.*", ".log.jsonl.*")
+             ".checkpoint*.pt.*", ".log.jsonl.*")   # the last two: TEMPORARIES
 LOCK_NAME = ".train.lock"
 
 
@@ -273,6 +317,25 @@ def clear_run(out) -> list[str]:
                 f.unlink()
                 gone.append(f.name)
     return gone
+
+
+TEMPORARIES = (".checkpoint*.pt.*", ".log.jsonl.*")   # atomic writes' twins (fileio.atomic_path)
+
+
+def clear_temporaries(out) -> list[str]:
+    """Remove the temporary files an interrupted run left in `out` (a SIGKILL leaves the twin of
+    the checkpoint it was writing); called with the folder's lock held, so no writer owns them."""
+    out, gone = Path(out), []
+    for pattern in TEMPORARIES:
+        for f in sorted(out.glob(pattern)):
+            if f.is_file() and not f.is_symlink():
+                f.unlink()
+                gone.append(f.name)
+    return gone
+
+
+def _has_split(data, split: str) -> bool:
+    return (Path(data) / f"{split}_img").is_dir() and (Path(data) / f"{split}_label").is_dir()
 
 
 def _other_run_error(out: Path, final: Path, what: str) -> CheckpointError:
@@ -305,8 +368,6 @@ def train(model: str = "adapgrasp", data=None, out=None, config="cpu", profile: 
     `max_steps`) those steps run in float64, from the same initial weights, data and noise: the
     float64 replay that `artifacts.replay_float64` records and checks on any CPU.
     """
-    from adapgrasp_lite.data import datasets
-
     if data is None or out is None:
         raise ValueError("train needs data= (dataset folder) and out= (run folder)")
     data, out = Path(data), Path(out)
@@ -319,16 +380,21 @@ def train(model: str = "adapgrasp", data=None, out=None, config="cpu", profile: 
         raise ValueError(f"replay_dtype must be one of {', '.join(REPLAY_DTYPES)}, got {replay_dtype!r}")
     if replay_dtype != "float32" and max_steps is None:
         raise ValueError("replay_dtype='float64' replays the first steps only: it needs max_steps")
-    dataset_json.require_complete(data)
-    if max_steps is None:
-        datasets.verify_splits(data, ("train", "val"))
+    from adapgrasp_lite.data import scan
+    from adapgrasp_lite.util import outputs
+
+    if max_steps is None:   # data check's scan of train and val, manifest hashes included
+        scan.require_valid(data, ("train", "val"))
+    else:                   # a replay reads the first batches only
+        dataset_json.require_complete(data)
     settings = run_settings(model, data, config=config, profile=profile, epochs=epochs, seed=seed, dn=dn,
-                            fgw_gaw=fgw_gaw, world=int(os.environ.get("WORLD_SIZE", "1")))
+                            fgw_gaw=fgw_gaw, world=env_int("WORLD_SIZE", 1))
     kw = dict(resume=resume, progress=progress, eval_every=eval_every, max_steps=max_steps, force=force,
               replace_other=replace_other, dtype=REPLAY_DTYPES[replay_dtype])
-    if max_steps is not None or int(os.environ.get("RANK", "0")) != 0:
+    if max_steps is not None or env_int("RANK", 0) != 0:
         return _train(model, data, out, settings, **kw)
-    fileio.check_output_dir(out)
+    outputs.Guard("train", inputs={"--data": data}).folder(
+        "--out", out, longest_name=f"checkpoint_epoch{settings['epochs']:02d}.pt")
     busy = (f"{out} is being written by another training (lock {out / LOCK_NAME} is held); "
             f"wait for it to end or choose another --out")
     with fileio.folder_lock(out / LOCK_NAME, wait=False, busy_message=busy):
@@ -351,6 +417,10 @@ def _train(model, data: Path, out: Path, settings: dict, resume, progress, eval_
     start_epoch, history, ck = 0, [], None
     if max_steps is None and force and rank == 0:
         clear_run(out)
+    if max_steps is None and rank == 0:
+        clear_temporaries(out)
+    if max_steps is None and rank == 0 and not _has_split(data, "val"):
+        print(f"note: {data} has no val split: the log records no val metrics", file=sys.stderr)
     if max_steps is not None:
         pass
     elif final.exists():
@@ -363,13 +433,13 @@ def _train(model, data: Path, out: Path, settings: dict, resume, progress, eval_
         diff = _settings_diff(ck["settings"], settings) if ck is not None else ["unreadable checkpoint"]
         if diff and resume:
             raise CheckpointError(f"{final} is a run of another configuration; cannot resume it with these "
-                                  f"settings ({'; '.join(diff[:4])})")
+                                  f"settings ({_diff_line(diff)})")
         if diff and not replace_other:
             state = "a finished run" if ck["epoch"] >= ck["settings"].get("epochs", 0) else "an unfinished run"
-            raise _other_run_error(out, final, f"{state} with other settings ({'; '.join(diff[:4])})")
+            raise _other_run_error(out, final, f"{state} with other settings ({_diff_line(diff)})")
         if diff:
             if rank == 0:
-                print(f"note: {out} held another run ({'; '.join(diff[:2])}); cleared it to train anew",
+                print(f"note: {out} held another run ({_diff_line(diff, 120)}); cleared it to train anew",
                       file=sys.stderr)
                 clear_run(out)
             ck = None
@@ -497,6 +567,8 @@ def _val_metrics(detector, data, input_size) -> dict:
     """GP, recall, FW-MAE, FW-MRE, top-1 on the val split (empty dict when it has no images)."""
     from adapgrasp_lite.training import evaluate as _evaluate
 
+    if not _has_split(data, "val"):
+        return {}
     val = _dataset(data, "val", input_size)
     if len(val) == 0:
         return {}
@@ -563,9 +635,11 @@ def main(args) -> int:
         path = train(model=args.model, data=args.data, out=args.out, config=args.config, profile=args.profile,
                      epochs=args.epochs, seed=args.seed, resume=args.resume, dn=not args.no_dn,
                      fgw_gaw=not args.no_fgw_gaw, progress=True, force=getattr(args, "force", False))
+    except errors.UsageError as e:
+        return errors.fail("train", e, 2)
     except (FileNotFoundError, CheckpointError, ValueError, fileio.LockedError) as e:
         return errors.fail("train", e)
-    if int(os.environ.get("RANK", "0")) == 0:
+    if env_int("RANK", 0) == 0:
         print(path)
     if torch.distributed.is_available() and torch.distributed.is_initialized():
         torch.distributed.destroy_process_group()

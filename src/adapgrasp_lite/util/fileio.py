@@ -108,9 +108,41 @@ def is_regular(path) -> bool:
         return False
 
 
+# Decoded images are bounded: 4096 x 4096 pixels (48 MiB as RGB) holds any camera frame up to 4K,
+# while a 100 KB PNG can declare 30000 x 30000 pixels and take 2.5 GB to decode.
+MAX_SIDE = 4096
+MAX_PIXELS = MAX_SIDE * MAX_SIDE
+
+
+class ImageTooLarge(OSError):
+    """An image whose header declares more than MAX_PIXELS pixels (refused before decoding)."""
+
+
+def image_size(data: bytes):
+    """(width, height) that the header of an encoded image declares, or None when Pillow does
+    not recognise it. Only the header is parsed (Pillow opens lazily): nothing is decoded."""
+    import io
+    import warnings
+
+    from PIL import Image
+
+    bound = Image.MAX_IMAGE_PIXELS
+    try:
+        Image.MAX_IMAGE_PIXELS = None   # Pillow's own bomb check would hide the size; ours follows
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)
+            with Image.open(io.BytesIO(data)) as im:
+                return tuple(int(v) for v in im.size)
+    except Exception:   # not an image Pillow knows (OpenCV decides): UnidentifiedImageError, OSError, ...
+        return None
+    finally:
+        Image.MAX_IMAGE_PIXELS = bound
+
+
 def imread(path, flags=None):
     """An image decoded by OpenCV from the bytes of the regular file `path`, or None if they are
-    not an image OpenCV decodes. OSError (NotARegularFile included) when the file cannot be read.
+    not an image OpenCV decodes. OSError (NotARegularFile, ImageTooLarge included) when the file
+    cannot be read or declares more than MAX_PIXELS pixels.
 
     `cv2.imdecode` of the bytes instead of `cv2.imread(path)`: OpenCV's own path handling crashes
     (segmentation fault) on names that are not valid UTF-8.
@@ -121,6 +153,10 @@ def imread(path, flags=None):
     data = read_bytes(path)
     if not data:
         return None
+    size = image_size(data)
+    if size is not None and size[0] * size[1] > MAX_PIXELS:
+        raise ImageTooLarge(0, f"the image is {size[0]}x{size[1]} pixels, more than the limit of "
+                               f"{MAX_PIXELS / 1e6:.1f} million ({MAX_SIDE}x{MAX_SIDE})", os.fsdecode(path))
     try:
         return cv2.imdecode(np.frombuffer(data, dtype=np.uint8), cv2.IMREAD_COLOR if flags is None else flags)
     except cv2.error:
@@ -138,8 +174,28 @@ def image_writer_for(path) -> bool:
         return False
 
 
-def imwrite(path, image) -> None:
-    """Encode `image` (BGR) by the extension of `path` and write it atomically (bytes-safe path)."""
+def with_comment(data: bytes, comment: str) -> bytes:
+    """Encoded PNG or JPEG bytes with a text comment added (a PNG `tEXt` chunk "Comment" after
+    the header, a JPEG COM segment after SOI); other formats unchanged. By hand because OpenCV
+    writes no comments and re-encoding through Pillow would change the pixels' encoding; both
+    layouts are fixed by their specifications (PNG 11.3.4.3, JPEG B.2.4.5)."""
+    import struct
+    import zlib
+
+    text = comment.encode("latin-1", "replace")[:60000]
+    if data[:8] == b"\x89PNG\r\n\x1a\n":
+        body = b"tEXt" + b"Comment\0" + text
+        chunk = struct.pack(">I", len(body) - 4) + body + struct.pack(">I", zlib.crc32(body) & 0xFFFFFFFF)
+        end_ihdr = 8 + 8 + struct.unpack(">I", data[8:12])[0] + 4
+        return data[:end_ihdr] + chunk + data[end_ihdr:]
+    if data[:2] == b"\xff\xd8":
+        return data[:2] + b"\xff\xfe" + struct.pack(">H", len(text) + 2) + text + data[2:]
+    return data
+
+
+def imwrite(path, image, comment: str | None = None) -> None:
+    """Encode `image` (BGR) by the extension of `path` and write it atomically (bytes-safe path);
+    `comment`: a text the file carries (`with_comment`; PNG and JPEG)."""
     import cv2
 
     if not image_writer_for(path):
@@ -148,7 +204,8 @@ def imwrite(path, image) -> None:
     ok, buf = cv2.imencode(Path(path).suffix, image)
     if not ok:
         raise ValueError(f"image encoding failed ({path})")
-    write_bytes(path, buf.tobytes())
+    data = buf.tobytes()
+    write_bytes(path, with_comment(data, comment) if comment else data)
 
 
 # ---- output locations, checked before the work ------------------------------------------------
@@ -162,6 +219,38 @@ class OutputError(ValueError):
 
 def _long_component(path: Path):
     return next((c for c in path.parts if len(os.fsencode(c)) > NAME_MAX), None)
+
+
+def _twin(name: str) -> str:
+    """The longest name `atomic_path` gives the temporary twin of the file `name`."""
+    return f".{name}.XXXXXXXX{Path(name).suffix}"
+
+
+def _path_max(folder: Path) -> int:
+    """The longest path (bytes) the system accepts, from the nearest existing folder."""
+    for f in (folder, *folder.parents):
+        try:
+            return int(os.pathconf(f if str(f) else ".", "PC_PATH_MAX"))
+        except (OSError, ValueError):
+            continue
+    return 4096
+
+
+def _check_lengths(folder: Path, name: str, shown) -> None:
+    """OutputError unless `name` and its temporary twin fit NAME_MAX and the twin's whole path
+    (as it will be passed to the system, and absolute) fits PATH_MAX: a run would otherwise fail
+    at its first write, after the expensive part."""
+    if not name:
+        return
+    twin = _twin(name)
+    if len(os.fsencode(twin)) > NAME_MAX:
+        raise OutputError(f"the file name {name[:40]}... is too long: with its temporary twin it exceeds "
+                          f"{NAME_MAX} bytes ({shown})")
+    limit = _path_max(folder)
+    for full in (folder / twin, Path(os.path.abspath(folder)) / twin):
+        if len(os.fsencode(str(full))) >= limit:
+            raise OutputError(f"the path is too long: {len(os.fsencode(str(full)))} bytes with the file "
+                              f"{name!r}, the system accepts fewer than {limit} ({str(shown)[:60]}...)")
 
 
 def _probe_dir(folder: Path, shown) -> None:
@@ -191,17 +280,20 @@ def check_output_file(path) -> Path:
         raise OutputError(f"is a folder, expected a file name ({path})")
     if p.exists() and not is_regular(p):
         raise OutputError(f"exists and is not a regular file ({path})")
+    _check_lengths(p.parent, p.name, path)
     _probe_dir(p.parent, path)
     return p
 
 
-def check_output_dir(path) -> Path:
-    """Check that `path` is (or can be made) a folder that accepts new files; creates it."""
+def check_output_dir(path, longest_name: str = "") -> Path:
+    """Check that `path` is (or can be made) a folder that accepts new files; creates it.
+    `longest_name`: the longest file name the caller writes there (its whole path is checked)."""
     p = Path(path)
     if _long_component(p) is not None:
         raise OutputError(f"a file or folder name is longer than {NAME_MAX} bytes ({path})")
     if p.exists() and not p.is_dir():
         raise OutputError(f"exists and is not a folder ({path})")
+    _check_lengths(p, longest_name or ".write-probe.XXXXXXXX", path)
     _probe_dir(p, path)
     return p
 

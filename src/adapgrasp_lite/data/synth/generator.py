@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import io
 import json
-import multiprocessing as mp
 import os
 from pathlib import Path
 
@@ -162,16 +161,48 @@ def _clean_temporaries(root: Path) -> None:
 LOCK_NAME = ".generate.lock"   # inside the output folder; not part of the dataset
 
 
+# The largest dataset `generate` makes: 33 times the official AdapGraspDataset's 3,000 images,
+# about 130 GB and a day of CPU; a larger request is a typo.
+MAX_IMAGES = 100_000
+# Bytes on disk per image, all five files: data/generated/book holds 600 images in 724 MiB
+# (1.27 MB each, most of it the float32 depth map); with 10 % headroom.
+BYTES_PER_IMAGE = 1_400_000
+
+
 def check_request(images: int, seed: int, workers=None) -> None:
-    """UsageError naming the flag for an image count, seed or worker count out of range."""
+    """UsageError naming the flag for an image count, seed or worker count out of range
+    (`--workers` at most the CPU cores, `workers.cap`)."""
+    from adapgrasp_lite.util import workers as _workers
     from adapgrasp_lite.util.errors import UsageError
 
     if int(images) < 1:
         raise UsageError(f"--images must be >= 1, got {images}")
+    if int(images) > MAX_IMAGES:
+        raise UsageError(f"--images must be at most {MAX_IMAGES:,}, got {images:,}")
     if int(seed) < 0:
         raise UsageError(f"--seed must be >= 0, got {seed}")
-    if workers is not None and int(workers) < 1:
-        raise UsageError(f"--workers must be >= 1, got {workers}")
+    if workers is not None:
+        _workers.cap(workers)
+
+
+def check_space(root: Path, images: int) -> None:
+    """OutputError when the free space under `root` cannot hold `images` images
+    (BYTES_PER_IMAGE each, less what the folder's manifest already holds)."""
+    import shutil
+
+    from adapgrasp_lite.data.dataset_json import read_meta
+    from adapgrasp_lite.data.formats import DatasetError
+
+    try:
+        meta = read_meta(root) or {}
+    except DatasetError:
+        meta = {}
+    have = sum(r[0] for r in (meta.get("files") or {}).values())
+    need = images * BYTES_PER_IMAGE - have
+    free = shutil.disk_usage(root).free
+    if need > free:
+        raise fileio.OutputError(f"{images:,} images need about {need / 1e9:.1f} GB, and {root} has "
+                                 f"{free / 1e9:.1f} GB free; free space or choose a smaller --images")
 
 
 def generate(out_dir, images: int = 3000, seed: int = 0, workers: int | None = None, progress: bool = True,
@@ -190,7 +221,8 @@ def generate(out_dir, images: int = 3000, seed: int = 0, workers: int | None = N
 
     check_request(images, seed, workers)
     root = Path(out_dir)
-    fileio.check_output_dir(root)
+    fileio.check_output_dir(root, longest_name=f"{max(split_sizes(images).values()):04d}.json")
+    check_space(root, images)
     with fileio.folder_lock(root / LOCK_NAME, wait=True):
         return _generate(root, images, seed, workers, progress, verify)
 
@@ -241,7 +273,9 @@ def _generate(root: Path, images: int, seed: int, workers, progress: bool, verif
         if have != want:
             same_request = all(have.get(k) == want[k] for k in ("generator", "images", "seed"))
             if not same_request:
-                raise ValueError(f"{root} holds a dataset made with other settings ({have}); "
+                diff = ", ".join(f"{k} {have.get(k)!r} (asked {want[k]!r})" for k in ("generator", "images", "seed")
+                                 if have.get(k) != want[k])
+                raise ValueError(f"{root} holds a dataset made with other settings: {diff[:160]}; "
                                  f"choose another --out or delete it")
             # the same request answered by an older version of this generator: stale. Make every
             # image again, overwriting file by file (atomic renames, the same file names), so that
@@ -273,7 +307,9 @@ def _generate(root: Path, images: int, seed: int, workers, progress: bool, verif
         finally:
             sim.disconnect(cid)
     else:
-        with mp.get_context("spawn").Pool(workers, initializer=_init_worker) as pool:
+        from adapgrasp_lite.util import workers as _workers
+
+        with _workers.pool(workers, initializer=_init_worker) as pool:
             for _ in pool.imap_unordered(_work, jobs, chunksize=4):
                 bar.update(1)
     bar.close()

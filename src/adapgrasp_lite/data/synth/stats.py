@@ -57,20 +57,11 @@ def count(root) -> dict:
             "gaw": {f"{k:.3f}": gaw[k] for k in sorted(gaw)}}
 
 
-class InvalidDataset(ValueError):
-    """`data check` found problems: `problems` lists them, one line each."""
-
-    def __init__(self, root, problems):
-        self.problems = list(problems)
-        super().__init__(f"{self.problems[0]} (and {len(self.problems) - 1} more problem(s); "
-                         f"see `adapgrasp data check {root}`)" if len(self.problems) > 1 else self.problems[0])
-
-
 def stats(root) -> dict:
     """`count(root)` of an existing dataset folder that passes `adapgrasp data check`'s validation
     (`scan.scan_dataset`): InvalidDataset with its first problem otherwise, so that no NaN,
     unknown id or truncated file is counted."""
-    from adapgrasp_lite.data.scan import scan_dataset
+    from adapgrasp_lite.data.scan import InvalidDataset, scan_dataset
 
     root = Path(root)
     if not root.is_dir():
@@ -114,20 +105,27 @@ PLOT_TYPES = ("png", "pdf", "svg", "jpg", "jpeg")
 
 
 def stats_main(args) -> int:
-    """`adapgrasp data stats DIR [--plot PNG]`: print counts, optionally draw the distributions.
-    The --plot file is checked before the dataset is read; a failure is one line."""
-    from adapgrasp_lite.util import errors, fileio
+    """`adapgrasp data stats DIR [--plot FILE] [--force]`: print counts, optionally draw the
+    distributions. The --plot file is checked before the dataset is read (it may not lie inside a
+    dataset folder nor replace a file that is not one of our plots, `outputs.Guard`); a failure
+    is one line."""
+    from adapgrasp_lite.data import scan
+    from adapgrasp_lite.util import errors, fileio, outputs
 
     cmd = "data stats"
     plot_to = getattr(args, "plot", None)
+    mark = outputs.marker("data stats --plot")
     try:
         if plot_to:
             if Path(plot_to).suffix.lower().lstrip(".") not in PLOT_TYPES:
                 return errors.fail(cmd, f"--plot needs a file name ending in one of "
                                         f"{', '.join('.' + t for t in PLOT_TYPES)} (--plot {plot_to})", 2)
-            fileio.check_output_file(plot_to)
+            if str(plot_to) == outputs.STDOUT:
+                return errors.fail(cmd, "--plot needs a file name (a figure is not written to stdout)", 2)
+            outputs.Guard(cmd, inputs={"DIR": args.path}, force=getattr(args, "force", False)).file(
+                "--plot", plot_to, mark=mark)
         c = stats(args.path)
-    except (InvalidDataset, fileio.OutputError) as e:
+    except (scan.InvalidDataset, fileio.OutputError) as e:
         return errors.fail(cmd, e, 1)
     except ValueError as e:
         return errors.fail(cmd, e, 2)
@@ -141,12 +139,15 @@ def stats_main(args) -> int:
         print(f"  {v['id']:2d} {n:14s} {v['objects']:6d} {v['grasps']:7d}")
     print("objects per image:", ", ".join(f"{k}: {v}" for k, v in c["objects_per_image"].items()))
     print("GAW levels:", ", ".join(f"{k}: {v}" for k, v in c["gaw"].items()))
-    if getattr(args, "plot", None):
+    if plot_to:
         import matplotlib
 
         matplotlib.use("Agg")
         fig = plot(c)
-        with fileio.atomic_path(args.plot) as tmp:
-            fig.savefig(tmp, dpi=120)
-        print(f"wrote {args.plot}")
+        key = "Software" if Path(plot_to).suffix.lower() == ".png" else "Creator"
+        meta = {key: mark} if Path(plot_to).suffix.lower() in (".png", ".pdf", ".svg") else None
+        kw = {"pil_kwargs": {"comment": mark}} if Path(plot_to).suffix.lower() in (".jpg", ".jpeg") else {}
+        with fileio.atomic_path(plot_to) as tmp:
+            fig.savefig(tmp, dpi=120, metadata=meta, **kw)
+        print(f"wrote {plot_to}")
     return 0

@@ -1,0 +1,82 @@
+"""Process pools whose workers stay quiet: one place for how the package runs work in parallel.
+
+    with workers.pool(n, initializer=_init) as p:      # multiprocessing.Pool, "spawn" by default
+        for r in p.imap_unordered(job, items): ...
+
+Each worker, before the caller's initializer,
+
+- ignores SIGINT: Ctrl-C reaches the whole process group, and only the parent should act on it
+  (it leaves the `with`, which terminates the pool). Without this every worker printed its own
+  KeyboardInterrupt traceback, thousands of lines for a large pool;
+- ends on SIGTERM by `SystemExit`, so that `fileio.atomic_path` removes the temporary file it was
+  writing and no traceback is printed (`Pool.terminate` sends SIGTERM);
+- asks Linux to send it SIGTERM when its parent dies (`prctl(PR_SET_PDEATHSIG)`), so a parent
+  killed with SIGKILL leaves no orphans that write into a closed pipe (BrokenPipeError tracebacks).
+
+`cap(workers, flag)` bounds a `--workers` value by the CPU cores (a UsageError naming the flag).
+"""
+from __future__ import annotations
+
+import multiprocessing as mp
+import os
+import signal
+import sys
+from contextlib import contextmanager
+
+PR_SET_PDEATHSIG = 1   # linux/prctl.h
+
+
+def cores() -> int:
+    """The CPU cores this process may run on."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
+def cap(workers, flag: str = "--workers") -> int:
+    """`workers` as an int in 1 .. cores(); UsageError naming `flag` otherwise."""
+    from adapgrasp_lite.util.errors import UsageError
+
+    n = int(workers)
+    if n < 1:
+        raise UsageError(f"{flag} must be >= 1, got {workers}")
+    if n > cores():
+        raise UsageError(f"{flag} must be at most the {cores()} CPU core(s) of this machine, got {workers}")
+    return n
+
+
+def _terminate(signum, frame):
+    sys.exit(128 + signum)
+
+
+def _die_with_parent() -> None:
+    """SIGTERM to this process when its parent ends (Linux; elsewhere nothing)."""
+    if not sys.platform.startswith("linux"):
+        return
+    try:
+        import ctypes
+
+        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    except (OSError, AttributeError):
+        return
+    parent = mp.parent_process()
+    if parent is not None and os.getppid() != parent.pid:   # the parent died before prctl
+        os._exit(0)
+
+
+def quiet_worker(initializer=None, *args) -> None:
+    """The pool initializer: the signal rules of the module docstring, then `initializer(*args)`."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _terminate)
+    _die_with_parent()
+    if initializer is not None:
+        initializer(*args)
+
+
+@contextmanager
+def pool(processes: int, initializer=None, initargs=(), context: str = "spawn", **kw):
+    """A `multiprocessing.Pool` of quiet workers (`quiet_worker`), terminated on leaving."""
+    ctx = mp.get_context(context)
+    with ctx.Pool(processes, initializer=quiet_worker, initargs=(initializer, *initargs), **kw) as p:
+        yield p
