@@ -46,6 +46,10 @@ def require_valid(root, splits) -> None:
     if "train" in splits and not (root / "train_label").is_dir() and not (root / "train_img").is_dir():
         raise InvalidDataset(root, [f"{root / 'train_label'}: missing: split 'train' needs train_img/ and "
                                     f"train_label/"])
+    folders = {f"{s}_{k}" for s in splits for k in ("img", "label")}
+    first = meta_problems(root, hashes=False, folders=folders)   # a stat per file: incomplete, missing
+    if first:                                                    # files, the command that repairs them
+        raise InvalidDataset(root, first)
     problems = _scan(root, splits=splits, kinds=("img", "label"))[0]
     if problems:
         raise InvalidDataset(root, problems)

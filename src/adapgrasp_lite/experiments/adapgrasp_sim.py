@@ -114,7 +114,7 @@ def main(args) -> int:
         from adapgrasp_lite.util import workers
 
         try:
-            workers.cap(args.workers)
+            args.workers = workers.cap(args.workers)
         except errors.UsageError as e:
             return errors.fail("sim", e, 2)
     model = getattr(args, "model", None)

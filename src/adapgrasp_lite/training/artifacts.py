@@ -14,6 +14,7 @@ from adapgrasp_lite.core import profiles
 # The project root and the code's commit live in `project` (the lowest layer); chapters and
 # commands reach them as `artifacts.home()` etc., as they reach every other shared artifact.
 from adapgrasp_lite.util.project import git_commit, home, project_relative  # noqa: F401
+from adapgrasp_lite.util import errors
 
 
 def dataset_dir(profile: str) -> Path:
@@ -68,10 +69,10 @@ def verify_shipped(model: str, profile: str, tag: str = "", **train_options) -> 
                                      f"`{retrain_command(profile)}`")
     ck = checkpoint.load_checkpoint(path)
     want = train.run_settings(model, dataset_dir(profile), profile=profile, **train_options)
-    diff = train._settings_diff(ck["settings"], want)
+    diff = errors.diff_fields(ck["settings"], want)
     if diff:
         raise ShippedCheckpointError(f"{path} was trained with other settings than this code would use "
-                                     f"({'; '.join(diff[:3])}); retrain with `{retrain_command(profile)}` "
+                                     f"({errors.diff_line(diff)}); retrain with `{retrain_command(profile)}` "
                                      f"and commit runs/{profile}/")
     if ck["epoch"] < want["epochs"]:
         raise ShippedCheckpointError(f"{path} holds epoch {ck['epoch']} of {want['epochs']}: an unfinished run; "
@@ -343,18 +344,16 @@ def prepare(profile: str, jobs: int = 2, train: bool = False, only=None) -> None
 
 def prepare_main(args) -> int:
     """`adapgrasp prepare --profile P [--jobs N] [--train] [--only ...]`; one line on failure."""
-    from adapgrasp_lite.util import errors, workers
+    from adapgrasp_lite.util import workers
 
     t = time.time()
     try:
-        workers.cap(args.jobs, "--jobs")
+        args.jobs = workers.cap(args.jobs, "--jobs")
     except errors.UsageError as e:
         return errors.fail("prepare", e, 2)
     try:
         prepare(args.profile, jobs=args.jobs, train=args.train, only=args.only)
     except (ShippedCheckpointError, ValueError) as e:
-        from adapgrasp_lite.util import errors
-
         return errors.fail("prepare", e)
     print(f"prepare ({args.profile}): all checkpoints ready in {time.time() - t:.0f} s")
     return 0

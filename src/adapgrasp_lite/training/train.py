@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import os
 import random
 import sys
 import time
@@ -33,7 +32,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from adapgrasp_lite.util import fileio
+from adapgrasp_lite.util import errors, fileio
 from adapgrasp_lite.core import grasp, profiles
 from adapgrasp_lite.models.checkpoint import (
     CHECKPOINT_FORMAT,
@@ -105,55 +104,6 @@ def _seed_epoch(seed: int, epoch: int, rank: int) -> None:
     random.seed(s)
 
 
-def _short(v, limit: int = 40) -> str:
-    r = repr(v)
-    return r if len(r) <= limit else r[:limit - 3] + "..."
-
-
-def _settings_diff(a: dict, b: dict, prefix: str = "") -> list[str]:
-    """The fields in which two settings differ, each `field.path: old != new` with short values
-    (nested dicts are compared field by field, so a mismatch names its field, not whole dicts)."""
-    out = []
-    for k in sorted(set(a) | set(b), key=str):
-        x, y = a.get(k), b.get(k)
-        if x == y:
-            continue
-        if isinstance(x, dict) and isinstance(y, dict):
-            out += _settings_diff(x, y, f"{prefix}{k}.")
-        else:
-            out.append(f"{prefix}{k}: {_short(x)} != {_short(y)}")
-    return out
-
-
-def _diff_line(diff: list[str], limit: int = 200) -> str:
-    """`diff` joined by '; ' within about `limit` characters, with the count of those left out."""
-    shown, n = [], 0
-    for d in diff:
-        if shown and n + len(d) > limit:
-            break
-        shown.append(d)
-        n += len(d) + 2
-    rest = len(diff) - len(shown)
-    return "; ".join(shown) + (f"; and {rest} more field(s)" if rest else "")
-
-
-def env_int(name: str, default: int) -> int:
-    """The integer environment variable `name` (torchrun's WORLD_SIZE, RANK, LOCAL_RANK), or
-    `default` when unset; UsageError naming the variable when it is not a non-negative integer."""
-    from adapgrasp_lite.util.errors import UsageError
-
-    raw = os.environ.get(name)
-    if raw is None or raw.strip() == "":
-        return default
-    try:
-        v = int(raw)
-    except ValueError:
-        v = -1
-    if v < 0:
-        raise UsageError(f"the environment variable {name} must be a non-negative integer, got {raw[:40]!r}")
-    return v
-
-
 def _jsonable(obj):
     """`obj` round-tripped through JSON (tuples -> lists), so that settings compare equal after loading."""
     return json.loads(json.dumps(obj))
@@ -222,13 +172,13 @@ def _to_device(targets, device):
 
 def _dist_setup():
     """(rank, world, device); initialises torch.distributed under torchrun (WORLD_SIZE > 1)."""
-    world = env_int("WORLD_SIZE", 1)
+    world = errors.env_int("WORLD_SIZE", 1)
     if world > 1 and not torch.distributed.is_initialized():
         backend = "nccl" if torch.cuda.is_available() else "gloo"
         torch.distributed.init_process_group(backend=backend)
     rank = torch.distributed.get_rank() if world > 1 else 0
     if torch.cuda.is_available():
-        local = env_int("LOCAL_RANK", 0)
+        local = errors.env_int("LOCAL_RANK", 0)
         torch.cuda.set_device(local)
         device = torch.device("cuda", local)
     else:
@@ -388,10 +338,10 @@ def train(model: str = "adapgrasp", data=None, out=None, config="cpu", profile: 
     else:                   # a replay reads the first batches only
         dataset_json.require_complete(data)
     settings = run_settings(model, data, config=config, profile=profile, epochs=epochs, seed=seed, dn=dn,
-                            fgw_gaw=fgw_gaw, world=env_int("WORLD_SIZE", 1))
+                            fgw_gaw=fgw_gaw, world=errors.env_int("WORLD_SIZE", 1))
     kw = dict(resume=resume, progress=progress, eval_every=eval_every, max_steps=max_steps, force=force,
               replace_other=replace_other, dtype=REPLAY_DTYPES[replay_dtype])
-    if max_steps is not None or env_int("RANK", 0) != 0:
+    if max_steps is not None or errors.env_int("RANK", 0) != 0:
         return _train(model, data, out, settings, **kw)
     outputs.Guard("train", inputs={"--data": data}).folder(
         "--out", out, longest_name=f"checkpoint_epoch{settings['epochs']:02d}.pt")
@@ -430,16 +380,16 @@ def _train(model, data: Path, out: Path, settings: dict, resume, progress, eval_
             if not replace_other:
                 raise _other_run_error(out, final, f"a checkpoint that cannot be used ({e})") from None
             ck = None
-        diff = _settings_diff(ck["settings"], settings) if ck is not None else ["unreadable checkpoint"]
+        diff = errors.diff_fields(ck["settings"], settings) if ck is not None else ["unreadable checkpoint"]
         if diff and resume:
             raise CheckpointError(f"{final} is a run of another configuration; cannot resume it with these "
-                                  f"settings ({_diff_line(diff)})")
+                                  f"settings ({errors.diff_line(diff)})")
         if diff and not replace_other:
             state = "a finished run" if ck["epoch"] >= ck["settings"].get("epochs", 0) else "an unfinished run"
-            raise _other_run_error(out, final, f"{state} with other settings ({_diff_line(diff)})")
+            raise _other_run_error(out, final, f"{state} with other settings ({errors.diff_line(diff)})")
         if diff:
             if rank == 0:
-                print(f"note: {out} held another run ({_diff_line(diff, 120)}); cleared it to train anew",
+                print(f"note: {out} held another run ({errors.diff_line(diff, 120)}); cleared it to train anew",
                       file=sys.stderr)
                 clear_run(out)
             ck = None
@@ -623,8 +573,6 @@ def read_log(run) -> list[dict]:
 
 def main(args) -> int:
     """`adapgrasp train ...`: see `cli.py`. Every failure is one line (`errors.fail`)."""
-    from adapgrasp_lite.util import errors
-
     if args.epochs is not None and args.epochs < 1:
         return errors.fail("train", f"--epochs must be >= 1, got {args.epochs}", 2)
     if args.seed < 0:
@@ -639,7 +587,7 @@ def main(args) -> int:
         return errors.fail("train", e, 2)
     except (FileNotFoundError, CheckpointError, ValueError, fileio.LockedError) as e:
         return errors.fail("train", e)
-    if env_int("RANK", 0) == 0:
+    if errors.env_int("RANK", 0) == 0:
         print(path)
     if torch.distributed.is_available() and torch.distributed.is_initialized():
         torch.distributed.destroy_process_group()

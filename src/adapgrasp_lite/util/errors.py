@@ -47,3 +47,52 @@ def fail(command: str, message, rc: int = 1) -> int:
 def traceback_wanted() -> bool:
     """ADAPGRASP_TRACEBACK set to anything but '', '0', 'false': let exceptions through."""
     return os.environ.get("ADAPGRASP_TRACEBACK", "").strip().lower() not in ("", "0", "false")
+
+
+# ---- lines that name the field or variable ---------------------------------------------------
+
+def _short(v, limit: int = 40) -> str:
+    r = repr(v)
+    return r if len(r) <= limit else r[:limit - 3] + "..."
+
+
+def diff_fields(a: dict, b: dict, prefix: str = "") -> list[str]:
+    """The fields in which two settings differ, each `field.path: old != new` with short values
+    (nested dicts are compared field by field, so a mismatch names its field, not whole dicts)."""
+    out = []
+    for k in sorted(set(a) | set(b), key=str):
+        x, y = a.get(k), b.get(k)
+        if x == y:
+            continue
+        if isinstance(x, dict) and isinstance(y, dict):
+            out += diff_fields(x, y, f"{prefix}{k}.")
+        else:
+            out.append(f"{prefix}{k}: {_short(x)} != {_short(y)}")
+    return out
+
+
+def diff_line(diff: list[str], limit: int = 200) -> str:
+    """`diff` joined by '; ' within about `limit` characters, with the count of those left out."""
+    shown, n = [], 0
+    for d in diff:
+        if shown and n + len(d) > limit:
+            break
+        shown.append(d)
+        n += len(d) + 2
+    rest = len(diff) - len(shown)
+    return "; ".join(shown) + (f"; and {rest} more field(s)" if rest else "")
+
+
+def env_int(name: str, default: int) -> int:
+    """The integer environment variable `name` (e.g. torchrun's WORLD_SIZE, RANK, LOCAL_RANK), or
+    `default` when unset; UsageError naming the variable when it is not a non-negative integer."""
+    raw = os.environ.get(name)
+    if raw is None or raw.strip() == "":
+        return default
+    try:
+        v = int(raw)
+    except ValueError:
+        v = -1
+    if v < 0:
+        raise UsageError(f"the environment variable {name} must be a non-negative integer, got {raw[:40]!r}")
+    return v

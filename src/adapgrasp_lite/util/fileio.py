@@ -276,11 +276,11 @@ def check_output_file(path) -> Path:
         raise OutputError(f"not a file name ({path})")
     if _long_component(p) is not None:
         raise OutputError(f"a file or folder name is longer than {NAME_MAX} bytes ({path})")
+    _check_lengths(p.parent, p.name, path)
     if p.is_dir():
         raise OutputError(f"is a folder, expected a file name ({path})")
     if p.exists() and not is_regular(p):
         raise OutputError(f"exists and is not a regular file ({path})")
-    _check_lengths(p.parent, p.name, path)
     _probe_dir(p.parent, path)
     return p
 
@@ -291,9 +291,9 @@ def check_output_dir(path, longest_name: str = "") -> Path:
     p = Path(path)
     if _long_component(p) is not None:
         raise OutputError(f"a file or folder name is longer than {NAME_MAX} bytes ({path})")
+    _check_lengths(p, longest_name or ".write-probe.XXXXXXXX", path)
     if p.exists() and not p.is_dir():
         raise OutputError(f"exists and is not a folder ({path})")
-    _check_lengths(p, longest_name or ".write-probe.XXXXXXXX", path)
     _probe_dir(p, path)
     return p
 

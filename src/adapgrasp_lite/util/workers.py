@@ -13,7 +13,7 @@ Each worker, before the caller's initializer,
 - asks Linux to send it SIGTERM when its parent dies (`prctl(PR_SET_PDEATHSIG)`), so a parent
   killed with SIGKILL leaves no orphans that write into a closed pipe (BrokenPipeError tracebacks).
 
-`cap(workers, flag)` bounds a `--workers` value by the CPU cores (a UsageError naming the flag).
+`cap(workers, flag)` bounds a `--workers` value by the CPU cores (a UsageError naming the flag below 1).
 """
 from __future__ import annotations
 
@@ -35,14 +35,18 @@ def cores() -> int:
 
 
 def cap(workers, flag: str = "--workers") -> int:
-    """`workers` as an int in 1 .. cores(); UsageError naming `flag` otherwise."""
+    """`workers` bounded by cores(): UsageError naming `flag` below 1; above the cores, the
+    number of cores, with a note on stderr (more processes than cores only add start-up time and
+    memory: 1000 workers started 138 processes that wrote nothing in 120 s)."""
     from adapgrasp_lite.util.errors import UsageError
 
     n = int(workers)
     if n < 1:
         raise UsageError(f"{flag} must be >= 1, got {workers}")
     if n > cores():
-        raise UsageError(f"{flag} must be at most the {cores()} CPU core(s) of this machine, got {workers}")
+        print(f"note: {flag} {workers} is more than the {cores()} CPU core(s) of this machine; using {cores()}",
+              file=sys.stderr)
+        return cores()
     return n
 
 

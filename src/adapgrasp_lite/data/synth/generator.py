@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import io
 import json
-import os
 from pathlib import Path
 
 import cv2
@@ -170,9 +169,7 @@ BYTES_PER_IMAGE = 1_400_000
 
 
 def check_request(images: int, seed: int, workers=None) -> None:
-    """UsageError naming the flag for an image count, seed or worker count out of range
-    (`--workers` at most the CPU cores, `workers.cap`)."""
-    from adapgrasp_lite.util import workers as _workers
+    """UsageError naming the flag for an image count, seed or worker count out of range."""
     from adapgrasp_lite.util.errors import UsageError
 
     if int(images) < 1:
@@ -181,8 +178,8 @@ def check_request(images: int, seed: int, workers=None) -> None:
         raise UsageError(f"--images must be at most {MAX_IMAGES:,}, got {images:,}")
     if int(seed) < 0:
         raise UsageError(f"--seed must be >= 0, got {seed}")
-    if workers is not None:
-        _workers.cap(workers)
+    if workers is not None and int(workers) < 1:
+        raise UsageError(f"--workers must be >= 1, got {workers}")
 
 
 def check_space(root: Path, images: int) -> None:
@@ -273,9 +270,11 @@ def _generate(root: Path, images: int, seed: int, workers, progress: bool, verif
         if have != want:
             same_request = all(have.get(k) == want[k] for k in ("generator", "images", "seed"))
             if not same_request:
-                diff = ", ".join(f"{k} {have.get(k)!r} (asked {want[k]!r})" for k in ("generator", "images", "seed")
-                                 if have.get(k) != want[k])
-                raise ValueError(f"{root} holds a dataset made with other settings: {diff[:160]}; "
+                from adapgrasp_lite.util import errors
+
+                diff = errors.diff_fields({k: have.get(k) for k in ("generator", "images", "seed")},
+                                          {k: want[k] for k in ("generator", "images", "seed")})
+                raise ValueError(f"{root} holds a dataset made with other settings ({errors.diff_line(diff)}); "
                                  f"choose another --out or delete it")
             # the same request answered by an older version of this generator: stale. Make every
             # image again, overwriting file by file (atomic renames, the same file names), so that
@@ -294,25 +293,27 @@ def _generate(root: Path, images: int, seed: int, workers, progress: bool, verif
     fileio.write_json(meta_path, {"settings": want, "complete": False, "regenerating": stale})
     jobs = [(str(root), seed, gi, split, li) for gi, (split, li) in enumerate(plan(images))
             if stale or (gi in repair if repair is not None else not is_complete(root, split, li))]
-    workers = min(2, os.cpu_count() or 1) if workers is None else int(workers)
+    from adapgrasp_lite.util import workers as _workers
+
+    workers = min(2, _workers.cores()) if workers is None else _workers.cap(workers)
     from tqdm import tqdm
 
     bar = tqdm(total=images, initial=images - len(jobs), desc="AdapGrasp-Sim", unit="img", disable=not progress)
-    if workers <= 1 or len(jobs) <= 2:
-        cid = sim.connect()
-        try:
-            for job in jobs:
-                write_image(root, job[3], job[4], make_image(seed, job[2], job[3], cid))
-                bar.update(1)
-        finally:
-            sim.disconnect(cid)
-    else:
-        from adapgrasp_lite.util import workers as _workers
-
-        with _workers.pool(workers, initializer=_init_worker) as pool:
-            for _ in pool.imap_unordered(_work, jobs, chunksize=4):
-                bar.update(1)
-    bar.close()
+    try:
+        if workers <= 1 or len(jobs) <= 2:
+            cid = sim.connect()
+            try:
+                for job in jobs:
+                    write_image(root, job[3], job[4], make_image(seed, job[2], job[3], cid))
+                    bar.update(1)
+            finally:
+                sim.disconnect(cid)
+        else:
+            with _workers.pool(workers, initializer=_init_worker) as pool:
+                for _ in pool.imap_unordered(_work, jobs, chunksize=4):
+                    bar.update(1)
+    finally:
+        bar.close()   # before any error line, so that the line is not drawn over
     from adapgrasp_lite.data.synth.stats import count
 
     fileio.write_json(meta_path, {"settings": want, "complete": True, "counts": count(root),
