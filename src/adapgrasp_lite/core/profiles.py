@@ -25,6 +25,23 @@ class Profile:
     safety: dict = field(default_factory=dict)
     extra: dict = field(default_factory=dict)
 
+    def summary(self, width: int = 88) -> str:
+        """The profile in short lines of at most `width` characters (a chapter's first output),
+        e.g. 'profile book: 600 images, 70 epochs, seed 0' then the trial counts."""
+        head = f"profile {self.name}: {self.images} images, {self.epochs} epochs, seed {self.seed}"
+        trials = (f"trials: Table V {self.sim_trials}/category, Table IV {self.table4_trials}/row, "
+                  f"Figs. 5-6 {self.figure_trials}/cell")
+        safety = "safety: " + ", ".join(f"{k} {v}" for k, v in self.safety.items())
+        lines = []
+        for text in (head, trials, safety):
+            while len(text) > width:   # wrap at the last ", " that fits
+                cut = text.rfind(", ", 0, width)
+                cut = width if cut < 0 else cut + 1
+                lines.append(text[:cut].rstrip())
+                text = "  " + text[cut:].lstrip()
+            lines.append(text)
+        return "\n".join(lines)
+
 
 # `book` runs fewer robot trials than the paper (Table IV 50 a row, not 100) for the CI budget.
 PROFILES = {
