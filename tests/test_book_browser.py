@@ -17,11 +17,14 @@ DOM that Chromium dumps says what the reader saw. Checked page by page (`page_pr
   the page and is not a thin strip of panels (height / width >= MIN_ASPECT); a chapter shows at
   least as many figures as its executed notebook has;
 - links between pages resolve; the reproduction report shows one verdict per claim of
-  `results/<profile>/report.json`.
+  `results/<profile>/report.json`;
+- no output block of a cell scrolls sideways (its scrollWidth > clientWidth, measured by the
+  injected script), and every chapter ends with an "Exercises" section.
 
 `test_page_checks_catch_the_old_defects` feeds hand-made pages with each defect to the same
 checks (no browser needed), so a check that could not fail would be caught. A screenshot of
-every page is kept in `_build/screenshots/` for people to look at.
+every page is kept in `_build/screenshots/` for people to look at, and those of three pages
+(ARTIFACT_PAGES) in `build/screenshots/`, which CI keeps as artifacts.
 """
 import functools
 import http.server
@@ -43,6 +46,8 @@ from conftest import ROOT, skip_or_fail
 
 HTML = ROOT / "_build" / "html"
 SCREENSHOTS = ROOT / "_build" / "screenshots"
+ARTIFACTS = ROOT / "build" / "screenshots"   # three pages' screenshots, kept as CI artifacts
+ARTIFACT_PAGES = ("notebooks/04_matching", "notebooks/07_adapgraspnet", "notebooks/12_reproduction_report")
 STAGED_NOTEBOOKS = ROOT / "build" / "book" / "notebooks"
 CHROMIUM = "/usr/bin/chromium"
 WINDOW = (1440, 1600)  # the theme's text column is at its full width (figures up to 790 px) from here on
@@ -62,13 +67,26 @@ EXPECTED_TABLES = {
     "notebooks/11_safety_in_clutter": [("Scenario",)],
     REPORT_PAGE: [("Claim", "Paper", "Verdict"), ("Method", "Quantity", "Paper", "Ours")],
 }
-# Run in every page after load: sizes of the figures as laid out, for the dumped DOM.
-MEASURE = b"""<script>window.addEventListener("load", function () {
+# The blocks of a cell's output that must fit the text column (a wider one scrolls sideways).
+OUTPUT_BLOCKS = ("main .cell_output pre, main .cell_output div.output, main .cell_output table, "
+                 "main .cell_output .highlight")
+# Run in every page after load: sizes of the figures as laid out, and which output blocks are
+# wider than their box (scrollWidth > clientWidth), for the dumped DOM.
+MEASURE = b"<script>var OUTPUT_BLOCKS = " + json.dumps(OUTPUT_BLOCKS).encode() + b""";
+window.addEventListener("load", function () {
   document.querySelectorAll("main img").forEach(function (im) {
     var r = im.getBoundingClientRect();
     im.setAttribute("data-rendered-width", Math.round(r.width));
     im.setAttribute("data-rendered-height", Math.round(r.height));
     im.setAttribute("data-natural-width", im.naturalWidth);
+  });
+  document.querySelectorAll(OUTPUT_BLOCKS).forEach(function (el) {
+    if (el.scrollWidth > el.clientWidth + 1) {
+      el.setAttribute("data-overflow", "1");
+      el.setAttribute("data-scroll-width", el.scrollWidth);
+      el.setAttribute("data-client-width", el.clientWidth);
+      el.setAttribute("data-overflow-text", (el.textContent || "").trim().slice(0, 60));
+    }
   });
   document.body.setAttribute("data-measured", "1");
 });</script>"""
@@ -170,7 +188,10 @@ class PageParser(HTMLParser):
         self.paragraphs, self.tables, self.links = [], [], []
         self.text = []       # all visible text of <main>
         self.measured = False
+        self.overflows = []  # output blocks wider than their box: (tag, scroll width, box width, text)
+        self.h2 = []         # the section headings of <main>
         self._in_title = self._in_h1 = self._in_body = False
+        self._h2 = None
         self._main_depth = 0
         self._p = None       # text of the open <p>
         self._cell = None    # text of the open <th>/<td>
@@ -203,6 +224,11 @@ class PageParser(HTMLParser):
             self._cell = []
         elif tag == "a" and self._main_depth and a.get("href"):
             self.links.append(a["href"])
+        if a.get("data-overflow") == "1" and self._main_depth:
+            self.overflows.append((tag, a.get("data-scroll-width"), a.get("data-client-width"),
+                                   a.get("data-overflow-text", "")))
+        if tag == "h2" and self._main_depth:
+            self._h2 = []
         if tag == "mjx-container":
             self.math_rendered += 1
         if "math" in (a.get("class") or "").split():
@@ -215,6 +241,9 @@ class PageParser(HTMLParser):
             self._main_depth -= 1
         elif tag == "h1":
             self._in_h1 = False
+        elif tag == "h2" and self._h2 is not None:
+            self.h2.append("".join(self._h2).replace("#", "").replace("\u00b6", "").strip())
+            self._h2 = None
         elif tag == "p" and self._p is not None:
             self.paragraphs.append("".join(self._p))
             self._p = None
@@ -240,6 +269,8 @@ class PageParser(HTMLParser):
             self._p.append(data)
         if self._cell is not None:
             self._cell.append(data)
+        if self._h2 is not None:
+            self._h2.append(data)
 
 
 def figure_outputs(page: str) -> int:
@@ -303,6 +334,10 @@ def page_problems(p: PageParser, page: str, html_root: Path, page_url: str, serv
                 bad.append(f"figure {src} is {w} px wide on the page (< {MIN_FIGURE_PX})")
             elif h < MIN_ASPECT * w:
                 bad.append(f"figure {src} is a thin strip ({w} x {h} px): its panels are too small to read")
+    for tag, scroll, box, snippet in p.overflows:
+        bad.append(f"an output block ({tag}) scrolls sideways: {scroll} px wide in a {box} px box: {snippet!r}")
+    if page.startswith("notebooks/") and not any(h.startswith("Exercises") for h in p.h2):
+        bad.append(f"no 'Exercises' section (sections: {p.h2})")
     if len(p.images) < expected_figures:
         bad.append(f"{len(p.images)} images shown, the notebook has {expected_figures} figures")
     for href in p.links:
@@ -368,6 +403,9 @@ def test_screenshot_is_a_non_blank_png(page, server, profile_dir):
     # a rendered page has text: many distinct colours and a real spread of intensity
     assert img.std() > 10
     assert len(np.unique(img.reshape(-1, 3), axis=0)) > 50
+    if page in ARTIFACT_PAGES:   # kept for people to look at: CI keeps build/
+        ARTIFACTS.mkdir(parents=True, exist_ok=True)
+        shutil.copyfile(shot, ARTIFACTS / shot.name)
 
 
 # ----------------------------------------------------------------------------------------------
@@ -394,9 +432,10 @@ def test_page_checks_catch_the_old_defects(tmp_path):
     check = functools.partial(page_problems, page="notebooks/x", html_root=tmp_path, page_url=url,
                               server_url=server, forbidden_paths=["/home/builder/clone"])
     good_img = [("notebooks/fig.png", _png(800, 400))]
+    exercises = "<section><h2>Exercises<a class='headerlink'>#</a></h2><ol><li>x</li></ol></section>"
     good = _page("<p>Text.</p><img src='fig.png' data-rendered-width='800' data-rendered-height='400' "
                  "data-natural-width='1600'><table><thead><tr><th>Method</th><th>GP (%) paper</th></tr></thead>"
-                 "<tbody><tr><td>a</td><td>1</td></tr></tbody></table>", tmp_path, good_img)
+                 "<tbody><tr><td>a</td><td>1</td></tr></tbody></table>" + exercises, tmp_path, good_img)
     assert check(good, expected_tables=[("Method", "GP (%) paper")]) == []
     # the defects of the old book, one at a time: each is reported
     cases = {
@@ -412,8 +451,13 @@ def test_page_checks_catch_the_old_defects(tmp_path):
         "missing image": ("<img src='nothere.png' data-rendered-width='800' data-rendered-height='400' "
                           "data-natural-width='0'>", "missing"),
         "dead link": ("<a href='99_nothing.html'>x</a>", "leads nowhere"),
+        "wide output": ("<div class='cell_output'><pre data-overflow='1' data-scroll-width='1210' "
+                        "data-client-width='790' data-overflow-text='profile: book | Profile(...)'>x</pre></div>",
+                        "scrolls sideways"),
+        "no exercises": ("<section><h2>Summary</h2></section>", "no 'Exercises' section"),
     }
     for name, (body, expect) in cases.items():
+        body = body if name == "no exercises" else body + exercises
         problems = check(_page(body, tmp_path, good_img), expected_tables=[("Method", "GP (%) paper")]
                          if name == "no table" else ())
         assert any(expect in x for x in problems), f"{name}: not caught ({problems})"
