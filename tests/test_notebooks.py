@@ -125,3 +125,42 @@ def test_merge_parameters_leaves_one_cell_with_the_injected_values():
     assert "".join(out["cells"][0]["source"]).strip().endswith('profile = "smoke"')
     assert out["cells"][0]["metadata"]["tags"] == ["parameters", "remove-cell"]
     assert notebooks.merge_parameters({"cells": []}) == {"cells": []}
+
+
+MAX_CELL_LINES = 25
+FROM_SCRATCH = ("01_", "02_", "04_", "05_", "06_", "07_")   # chapters that build their ideas by hand
+
+
+@pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
+def test_cells_are_small_and_the_chapter_ends_with_exercises(path):
+    """Code cells of at most MAX_CELL_LINES lines; the last section is '## Exercises' with 2-4
+    numbered exercises (issue 20)."""
+    cells = _cells(path)
+    long = [(i, len("".join(c["source"]).splitlines())) for i, c in enumerate(cells)
+            if c["cell_type"] == "code" and len("".join(c["source"]).splitlines()) > MAX_CELL_LINES]
+    assert not long, f"{path.name}: cell {long[0][0]} has {long[0][1]} lines (at most {MAX_CELL_LINES})"
+    md = [("".join(c["source"]), i) for i, c in enumerate(cells) if c["cell_type"] == "markdown"]
+    sections = [(text, i) for text, i in md if __import__("re").search(r"^## Exercises\s*$", text, flags=8)]
+    assert sections, f"{path.name}: no '## Exercises' section"
+    text, i = sections[-1]
+    assert all(c["cell_type"] == "markdown" for c in cells[i:]), f"{path.name}: code after the exercises"
+    items = __import__("re").findall(r"^\d+\. ", text, flags=8)
+    assert 2 <= len(items) <= 4, f"{path.name}: {len(items)} numbered exercises (2-4)"
+
+
+@pytest.mark.parametrize("path", [p for p in NOTEBOOKS if p.name.startswith(FROM_SCRATCH)],
+                         ids=[p.stem for p in NOTEBOOKS if p.name.startswith(FROM_SCRATCH)])
+def test_ideas_are_built_from_scratch_and_checked_against_the_library(path):
+    """Each of these chapters asserts that its hand-built computations equal the library's."""
+    asserts = [line for c in _code_cells(path) for line in "".join(c["source"]).splitlines()
+               if line.strip().startswith("assert ")]
+    assert len(asserts) >= 2, f"{path.name}: {len(asserts)} assert(s) against the library"
+
+
+def test_the_profile_summary_fits_the_page():
+    from adapgrasp_lite.core import profiles
+
+    for name in profiles.NAMES:
+        text = profiles.get(name).summary()
+        assert text.startswith(f"profile {name}: ") and all(len(line) <= 88 for line in text.splitlines())
+        assert all(len(line) <= 40 for line in profiles.get(name).summary(40).splitlines())

@@ -103,6 +103,7 @@ def test_an_output_that_is_an_input_or_inside_the_dataset_is_refused_and_nothing
         (["data", "stats", tiny, "--plot", tiny / "stats.png"], "inside the dataset folder"),
         (_train(tiny, tiny / "train_label", cfg), "inside the dataset folder"),
         (_train(tiny, tiny, cfg), "is the input --data"),
+        (["notebooks", "--profile", "smoke", "--out", tiny / "nb", "--only", "01"], "inside the dataset folder"),
         (["evaluate", ck, "--data", tiny, "--out", run / "log.jsonl"], "was not written by `adapgrasp evaluate`"),
     ]
     for argv, needle in cases:
@@ -111,7 +112,7 @@ def test_an_output_that_is_an_input_or_inside_the_dataset_is_refused_and_nothing
         assert needle in line, (argv, line)
     after = {**_digest(tiny), **{f"run/{k}": v for k, v in _digest(run).items()}}
     assert after == before                       # not one byte of any input changed
-    assert not (tiny / "stats.png").exists() and not (tiny / "new.json").exists()
+    assert not (tiny / "stats.png").exists() and not (tiny / "new.json").exists() and not (tiny / "nb").exists()
 
 
 def test_symlinks_and_hard_links_to_inputs_are_seen_through(tiny, run, tmp_path, capsys):

@@ -185,10 +185,13 @@ def run_all(profile: str = "book", out="build/notebooks", only=None, folder=None
 
 
 def main(args) -> int:
-    """`adapgrasp notebooks`: 0 when every notebook ran, 1 (and one line on stderr) otherwise."""
+    """`adapgrasp notebooks`: 0 when every notebook ran, 1 (and one line on stderr) otherwise.
+    The --out folder is checked first (`outputs.Guard`: not inside a dataset folder)."""
+    from adapgrasp_lite.util import errors, outputs
+
     try:
+        outputs.Guard("notebooks").folder("--out", args.out, longest_name="00_a_chapter_name.ipynb")
         run_all(profile=args.profile, out=args.out, only=args.only)
     except (NotebookError, ValueError) as exc:
-        print(f"adapgrasp notebooks: {exc}", file=sys.stderr)
-        return 1
+        return errors.fail("notebooks", exc)
     return 0
