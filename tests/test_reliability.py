@@ -483,3 +483,43 @@ def test_a_closed_stdout_is_one_line(tiny):
     assert r.returncode == 1
     assert r.stderr.strip() == "adapgrasp data check: standard output is closed; redirect it (e.g. > /dev/null) " \
                                "to run the command"
+
+
+def _square(x):
+    return x * x
+
+
+def _import_torch():
+    import torch  # noqa: F401  (its exit hooks are what a SystemExit-raising handler broke)
+
+
+def test_a_pool_that_ends_normally_prints_nothing(tmp_path):
+    """`Pool.terminate` at the end of `workers.pool` signals idle workers, which may be running
+    torch's exit hooks: they end silently (a SystemExit raised there printed 'Exception ignored
+    in atexit callback' tracebacks into chapter 11)."""
+    code = ("import sys; sys.path.insert(0, %r)\n"
+            "from adapgrasp_lite.util import workers\n"
+            "import test_reliability as t\n"
+            "for _ in range(2):\n"
+            "    with workers.pool(2, initializer=t._import_torch) as p:\n"
+            "        print(sum(p.map(t._square, range(50))))\n") % str(Path(__file__).parent)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                       env={**os.environ, "PYTHONPATH": SRC})
+    assert r.returncode == 0 and r.stdout.split() == [str(sum(i * i for i in range(50)))] * 2
+    assert r.stderr == "", r.stderr
+
+
+def test_a_terminated_worker_removes_the_file_it_was_writing(tmp_path):
+    code = ("import os, signal, time\n"
+            "from adapgrasp_lite.util import fileio, workers\n"
+            "workers.quiet_worker()\n"
+            "with fileio.atomic_path(%r) as tmp:\n"
+            "    print(tmp, flush=True)\n"
+            "    time.sleep(60)\n") % str(tmp_path / "out.json")
+    p = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, env={**os.environ, "PYTHONPATH": SRC})
+    tmp = Path(p.stdout.readline().strip())
+    assert tmp.exists()
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=30)
+    assert p.returncode == 143 and err == "" and not tmp.exists() and not list(tmp_path.iterdir())

@@ -8,6 +8,19 @@ from contextlib import contextmanager
 from pathlib import Path
 
 
+_ACTIVE: set = set()   # temporary files of the atomic writes under way in this process
+
+
+def remove_temporaries() -> None:
+    """Delete the temporary files of the atomic writes under way: what a process that is being
+    terminated calls before it exits (`workers`' SIGTERM handler), so no `.NAME.XXXX` is left."""
+    for tmp in list(_ACTIVE):
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+
+
 @contextmanager
 def atomic_path(path, suffix: str | None = None):
     """Yield a temporary path beside `path`; on success it is renamed onto `path`.
@@ -20,6 +33,7 @@ def atomic_path(path, suffix: str | None = None):
     fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=suffix if suffix is not None else path.suffix,
                                dir=path.parent)
     os.close(fd)
+    _ACTIVE.add(tmp)
     try:
         yield Path(tmp)
         # mkstemp creates 0600; give the final file the usual umask-based mode.
@@ -31,6 +45,8 @@ def atomic_path(path, suffix: str | None = None):
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
+    finally:
+        _ACTIVE.discard(tmp)
 
 
 def write_text(path, text: str) -> None:

@@ -8,8 +8,8 @@ Each worker, before the caller's initializer,
 - ignores SIGINT: Ctrl-C reaches the whole process group, and only the parent should act on it
   (it leaves the `with`, which terminates the pool). Without this every worker printed its own
   KeyboardInterrupt traceback, thousands of lines for a large pool;
-- ends on SIGTERM by `SystemExit`, so that `fileio.atomic_path` removes the temporary file it was
-  writing and no traceback is printed (`Pool.terminate` sends SIGTERM);
+- ends on SIGTERM at once, after deleting the temporary file of the write under way
+  (`fileio.remove_temporaries`): no traceback, no `.NAME.XXXX` left (`Pool.terminate` sends SIGTERM);
 - asks Linux to send it SIGTERM when its parent dies (`prctl(PR_SET_PDEATHSIG)`), so a parent
   killed with SIGKILL leaves no orphans that write into a closed pipe (BrokenPipeError tracebacks).
 
@@ -51,7 +51,13 @@ def cap(workers, flag: str = "--workers") -> int:
 
 
 def _terminate(signum, frame):
-    sys.exit(128 + signum)
+    """SIGTERM in a worker: delete the temporary file of the write under way, then end at once.
+    `os._exit`, not SystemExit: `Pool.terminate` signals idle workers too, and an exception
+    raised inside the pool's own shutdown code is printed as 'Exception ignored ...'."""
+    from adapgrasp_lite.util import fileio
+
+    fileio.remove_temporaries()
+    os._exit(128 + signum)
 
 
 def _die_with_parent() -> None:
