@@ -523,3 +523,23 @@ def test_a_terminated_worker_removes_the_file_it_was_writing(tmp_path):
     p.send_signal(signal.SIGTERM)
     _, err = p.communicate(timeout=30)
     assert p.returncode == 143 and err == "" and not tmp.exists() and not list(tmp_path.iterdir())
+
+
+def test_workers_outlive_the_thread_that_started_the_pool():
+    """A Jupyter kernel starts pools from threads that end: the workers must stay (Linux's
+    parent-death signal follows the thread and killed one mid-pool, which hung chapter 11)."""
+    code = ("import sys, threading; sys.path.insert(0, %r)\n"
+            "from adapgrasp_lite.util import workers\n"
+            "import test_reliability as t\n"
+            "box = {}\n"
+            "def start():\n"
+            "    box['cm'] = workers.pool(2)\n"
+            "    box['p'] = box['cm'].__enter__()\n"
+            "    box['p'].map(t._square, range(8), chunksize=1)  # both workers are up\n"
+            "th = threading.Thread(target=start); th.start(); th.join()\n"
+            "import time; time.sleep(1.0)\n"
+            "print(sum(box['p'].map(t._square, range(40))))\n"
+            "box['cm'].__exit__(None, None, None)\n") % str(Path(__file__).parent)
+    r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120,
+                       env={**os.environ, "PYTHONPATH": SRC})
+    assert r.returncode == 0 and r.stdout.strip() == str(sum(i * i for i in range(40))), r.stderr[-2000:]

@@ -10,8 +10,8 @@ Each worker, before the caller's initializer,
   KeyboardInterrupt traceback, thousands of lines for a large pool;
 - ends on SIGTERM at once, after deleting the temporary file of the write under way
   (`fileio.remove_temporaries`): no traceback, no `.NAME.XXXX` left (`Pool.terminate` sends SIGTERM);
-- asks Linux to send it SIGTERM when its parent dies (`prctl(PR_SET_PDEATHSIG)`), so a parent
-  killed with SIGKILL leaves no orphans that write into a closed pipe (BrokenPipeError tracebacks).
+- ends when its parent process ends (`_watch_parent`), so a parent killed with SIGKILL leaves no
+  orphans that write into a closed pipe (BrokenPipeError tracebacks).
 
 `cap(workers, flag)` bounds a `--workers` value by the CPU cores (a UsageError naming the flag below 1).
 """
@@ -22,9 +22,6 @@ import os
 import signal
 import sys
 from contextlib import contextmanager
-
-PR_SET_PDEATHSIG = 1   # linux/prctl.h
-
 
 def cores() -> int:
     """The CPU cores this process may run on."""
@@ -60,26 +57,36 @@ def _terminate(signum, frame):
     os._exit(128 + signum)
 
 
-def _die_with_parent() -> None:
-    """SIGTERM to this process when its parent ends (Linux; elsewhere nothing)."""
-    if not sys.platform.startswith("linux"):
-        return
-    try:
-        import ctypes
+def _watch_parent() -> None:
+    """End this worker when its parent process ends, however it ends (SIGKILL included).
 
-        ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
-    except (OSError, AttributeError):
-        return
+    A daemon thread waits on the parent's sentinel, a pipe that becomes readable when the parent
+    process exits, then removes the temporary file under way and exits. Not Linux's
+    `prctl(PR_SET_PDEATHSIG)`: that fires when the parent *thread* that started the worker
+    ends, and a parent such as a Jupyter kernel starts pools from short-lived threads, so a
+    worker got SIGTERM in the middle of a pool and the pool hung (chapter 11)."""
+    import threading
+    from multiprocessing.connection import wait
+
     parent = mp.parent_process()
-    if parent is not None and os.getppid() != parent.pid:   # the parent died before prctl
+    if parent is None or parent.sentinel is None:
+        return
+
+    def watch():
+        wait([parent.sentinel])
+        from adapgrasp_lite.util import fileio
+
+        fileio.remove_temporaries()
         os._exit(0)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
 
 
 def quiet_worker(initializer=None, *args) -> None:
     """The pool initializer: the signal rules of the module docstring, then `initializer(*args)`."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.signal(signal.SIGTERM, _terminate)
-    _die_with_parent()
+    _watch_parent()
     if initializer is not None:
         initializer(*args)
 
