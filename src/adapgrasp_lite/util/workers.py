@@ -57,23 +57,28 @@ def _terminate(signum, frame):
     os._exit(128 + signum)
 
 
-def _watch_parent() -> None:
+def _watch_parent(interval_s: float = 0.5) -> None:
     """End this worker when its parent process ends, however it ends (SIGKILL included).
 
-    A daemon thread waits on the parent's sentinel, a pipe that becomes readable when the parent
-    process exits, then removes the temporary file under way and exits. Not Linux's
-    `prctl(PR_SET_PDEATHSIG)`: that fires when the parent *thread* that started the worker
-    ends, and a parent such as a Jupyter kernel starts pools from short-lived threads, so a
-    worker got SIGTERM in the middle of a pool and the pool hung (chapter 11)."""
+    A daemon thread checks every `interval_s` whether the worker was re-parented (its parent
+    process id changed: the parent is gone), then removes the temporary file under way and
+    exits. Polling the parent id cannot fire early, unlike
+    - Linux's `prctl(PR_SET_PDEATHSIG)`, which fires when the parent *thread* that started the
+      worker ends (a Jupyter kernel starts pools from threads that end), and
+    - waiting on the parent's sentinel pipe, which returns as soon as anything in the worker
+      closes that descriptor;
+    both killed a worker in the middle of chapter 11's pool, which then waited forever."""
     import threading
-    from multiprocessing.connection import wait
+    import time
 
     parent = mp.parent_process()
-    if parent is None or parent.sentinel is None:
+    if parent is None:
         return
+    pid = parent.pid
 
     def watch():
-        wait([parent.sentinel])
+        while os.getppid() == pid:
+            time.sleep(interval_s)
         from adapgrasp_lite.util import fileio
 
         fileio.remove_temporaries()
