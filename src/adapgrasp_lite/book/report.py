@@ -513,12 +513,16 @@ def numbers_markdown(report: dict, paper_table: str) -> str:
 
 
 def sources_markdown(report: dict) -> str:
-    """Each results file read: the command, the commit of the code that made it, its checkpoints."""
-    rows = []
+    """Each results file read, as a Markdown list (a table of these long commands and paths is
+    wider than the page, and the theme does not wrap table cells): the file, the commit of the
+    code that made it, its command, and the checkpoints it used with their weights' SHA-256
+    (first 12)."""
+    lines = []
     for f, s in report["sources"].items():
-        cks = ", ".join(f"`{c}` ({h[:12]})" for c, h in sorted(s["checkpoints"].items())) or "–"
-        rows.append([f"`{f}`", f"`{s['command']}`", f"`{(s['git_commit'] or 'unknown')[:12]}`", cks])
-    return results.markdown_table(["Results file", "Command", "Commit", "Checkpoints (SHA-256, first 12)"], rows)
+        cks = ", ".join(f"{c} ({h[:12]})" for c, h in sorted(s["checkpoints"].items())) or "none"
+        lines.append(f"- **{f}**, commit {(s['git_commit'] or 'unknown')[:12]}: {s['command'] or '–'}; "
+                     f"checkpoints: {cks}")
+    return "\n".join(lines) + "\n"
 
 
 def to_csv(report: dict) -> str:
