@@ -28,8 +28,10 @@ from adapgrasp_lite import cli
 from adapgrasp_lite.data import dataset_json
 from adapgrasp_lite.data.synth import generator
 from adapgrasp_lite.util import fileio, outputs, workers
+# the GG-CNN-M config, train command line and one-epoch run of issue 12's tests (`run` uses the
+# `tiny` of this module, which carries a manifest)
+from test_bad_input import _train, cfg, run  # noqa: F401
 
-GGCNN_TINY = {"input_size": [48, 64], "filters": [4, 4, 4, 4, 4, 4], "batch_size": 4}
 SRC = str(Path(__file__).resolve().parents[1] / "src")
 
 
@@ -64,26 +66,6 @@ def _with_manifest(root: Path) -> Path:
 @pytest.fixture
 def tiny(tmp_path):
     return _with_manifest(tiny_detector.write_dataset(tmp_path / "data", counts={"train": 3, "val": 1, "test": 2}))
-
-
-@pytest.fixture
-def cfg(tmp_path):
-    from adapgrasp_lite.models import baselines
-
-    p = tmp_path / "ggcnn_tiny.json"
-    p.write_text(json.dumps({**baselines.default_config("ggcnn"), **GGCNN_TINY}))
-    return p
-
-
-def _train(data, out, cfg, *extra):
-    return ["train", "--model", "ggcnn", "--config", str(cfg), "--data", str(data), "--out", str(out),
-            "--epochs", "1", *map(str, extra)]
-
-
-@pytest.fixture
-def run(tiny, cfg, tmp_path):
-    assert cli.main(_train(tiny, tmp_path / "run", cfg)) == 0
-    return tmp_path / "run"
 
 
 # ---- 1. outputs never destroy inputs -----------------------------------------------------------
