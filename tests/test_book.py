@@ -89,9 +89,12 @@ def test_results_write_makes_paths_relative_and_hashes_checkpoints(project):
     assert payload["models"]["with"] == str(ck)  # the caller's dict is not changed
 
 
-def test_git_commit_ignores_what_the_build_writes(project):
+def test_git_commit_ignores_what_the_build_writes(project, monkeypatch):
     from adapgrasp_lite.training import artifacts
+    from adapgrasp_lite.util import project as _project
 
+    # the commit is the package checkout's (never the current folder's): pretend it is `project`
+    monkeypatch.setattr(_project, "package_root", lambda: project)
     git = lambda *a: subprocess.run(["git", *a], cwd=project, check=True, capture_output=True)
     git("init", "-q")
     (project / "code.py").write_text("x = 1\n")

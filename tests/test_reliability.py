@@ -401,7 +401,7 @@ def test_a_signal_to_generate_leaves_no_tracebacks_orphans_or_temporaries(sig, t
 def test_sigterm_during_train_leaves_no_temporary_and_a_rerun_removes_old_ones(tiny, cfg, tmp_path):
     out = tmp_path / "r"
     out.mkdir()
-    (out / ".checkpoint.pt.k9x2ab1c.pt").write_bytes(b"")   # what an earlier SIGKILL left
+    (out / fileio.temporary_name("checkpoint.pt", "k9x2ab1c")).write_bytes(b"")   # what an earlier SIGKILL left
     env = {**os.environ, "PYTHONPATH": SRC, "OMP_NUM_THREADS": "1"}
     argv = [sys.executable, "-m", "adapgrasp_lite.cli", *_train(tiny, out, cfg)[:-2], "--epochs", "400"]
     p = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
