@@ -34,6 +34,16 @@ N_CATEGORY_IDS = 23  # ids 0..22 as in the official configuration
 
 LABEL_FIELDS = ("x", "y", "width_i", "width_e", "height", "angle", "rank")
 
+# Bounds of one label file, checked before it is parsed (a 200 MB label with 4 million grasps took
+# 89 s and 3.1 GB to check). The official labels hold tens of grasps (the generated ones at most
+# 27, about 2 KB); 1 MiB holds some 20 000 grasps, MAX_LABEL_GRASPS bounds a denser file.
+MAX_LABEL_BYTES = 1 << 20
+MAX_LABEL_GRASPS = 10000
+# No width or height exceeds the diagonal of the largest image we read (fileio.MAX_SIDE square,
+# 5793 px); `data check` bounds them by each image's own diagonal. 1e39 passed as finite and
+# overflowed float32 30 s into `train`.
+MAX_EXTENT = math.hypot(fileio.MAX_SIDE, fileio.MAX_SIDE)
+
 
 _KEY = re.compile(r"^(0|[1-9][0-9]?)(a?)$")
 
@@ -78,6 +88,10 @@ def _parse_grasp(row):
         if not finite:
             return None, f"{name} is not finite: {v!r}"
     x, y, wi, we, h, angle, rank = (float(v) for v in row)
+    for name, v in (("x", x), ("y", y), ("width_i", wi), ("height", h), ("angle", angle)):
+        if abs(v) > (360.0 * 1e6 if name == "angle" else MAX_EXTENT):
+            return None, (f"{name} {v:g} is beyond any image (at most {MAX_EXTENT:.0f} px, the diagonal of "
+                          f"{fileio.MAX_SIDE}x{fileio.MAX_SIDE})" if name != "angle" else f"angle {v:g} is absurd")
     if wi <= 0:
         return None, f"width_i must be > 0, got {wi:g}"
     if h <= 0:
@@ -108,6 +122,10 @@ def parse_label(obj, path):
         return None, None, None, 0, [DatasetError(path, message=f"a label file must be a JSON object, "
                                                                  f"got {type(obj).__name__}")]
     rows, labels, instances, problems = [], [], [], []
+    n = sum(len(v) for v in obj.values() if isinstance(v, list))
+    if n > MAX_LABEL_GRASPS:
+        return None, None, None, 0, [DatasetError(path, message=f"{n} grasps, more than the limit of "
+                                                                 f"{MAX_LABEL_GRASPS} per label file")]
     for key, grasps in obj.items():
         parsed = _parse_key(key)
         if parsed is None:
@@ -141,13 +159,26 @@ def _read_text(path) -> str:
         raise DatasetError(path, message=f"cannot read: {e.strerror or e}") from None
 
 
-def read_json(path):
+def read_json(path, max_bytes: int | None = None):
     """The decoded JSON of a regular file; DatasetError naming the file for anything else
-    (unreadable, not a regular file, not UTF-8, not JSON, numbers beyond Python's digit limit,
-    nesting beyond the recursion limit)."""
+    (unreadable, not a regular file, larger than `max_bytes` (checked before reading), not UTF-8,
+    not JSON, a key twice in one object (`fileio.loads_strict`), numbers beyond Python's digit
+    limit, nesting beyond the recursion limit)."""
+    if max_bytes is not None:
+        import os
+
+        try:
+            size = os.stat(path).st_size
+        except OSError as e:
+            raise DatasetError(path, message=f"cannot read: {e.strerror or e}") from None
+        if size > max_bytes:
+            raise DatasetError(path, message=f"{size / 2**20:.1f} MiB, larger than the limit of "
+                                             f"{max_bytes / 2**20:g} MiB for this file")
     text = _read_text(path)
     try:
-        return json.loads(text)
+        return fileio.loads_strict(text, path)
+    except fileio.DuplicateKeyError as e:
+        raise DatasetError(path, message=e.detail) from None
     except json.JSONDecodeError as e:
         raise DatasetError(path, message=f"not valid JSON: {e}") from None
     except RecursionError:
@@ -158,6 +189,11 @@ def read_json(path):
         raise DatasetError(path, message=f"not valid JSON here: {why}") from None
 
 
+def read_label_json(path):
+    """The decoded JSON of a label file, bounded by MAX_LABEL_BYTES before it is read."""
+    return read_json(path, max_bytes=MAX_LABEL_BYTES)
+
+
 def load_adapgrasp_label(path, return_instances: bool = False):
     """Read an official label file -> (grasps (K, 7) float64, labels (K,) int64 category ids).
 
@@ -165,7 +201,7 @@ def load_adapgrasp_label(path, return_instances: bool = False):
     `return_instances=True` also returns instances (K,) int64: 0 for a key "3", 1 for "3a".
     Raises DatasetError at the first problem.
     """
-    grasps_arr, labels, instances, _, problems = parse_label(read_json(path), path)
+    grasps_arr, labels, instances, _, problems = parse_label(read_label_json(path), path)
     if problems:
         raise problems[0]
     return (grasps_arr, labels, instances) if return_instances else (grasps_arr, labels)

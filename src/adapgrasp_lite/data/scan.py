@@ -13,7 +13,7 @@ import numpy as np
 from adapgrasp_lite.util import errors, fileio
 from adapgrasp_lite.core import grasp
 from adapgrasp_lite.data.dataset_json import meta_problems
-from adapgrasp_lite.data.formats import SPLITS, DatasetError, parse_label, read_json, visible_files
+from adapgrasp_lite.data.formats import SPLITS, DatasetError, parse_label, read_label_json, visible_files
 
 
 def _image_size(path: Path):
@@ -105,7 +105,7 @@ def _scan(root, splits=None, kinds=None) -> tuple[list[str], dict]:
                 sizes[ip] = size
         for stem, lp in labels.items():
             try:
-                obj = read_json(lp)
+                obj = read_label_json(lp)
             except DatasetError as e:
                 problems.append(str(e))
                 continue
@@ -137,6 +137,12 @@ def _scan(root, splits=None, kinds=None) -> tuple[list[str], dict]:
         for r in np.flatnonzero(outside):
             k, i = keys[r]
             problems.append(f"{lp}: {k}[{i}]: centre ({g[r, 0]:g}, {g[r, 1]:g}) outside the {w}x{h} image")
+        diag = float(np.hypot(w, h))   # no opening or jaw is longer than the image's diagonal
+        for col, name in ((grasp.W, "width_i"), (grasp.FGW, "width_e"), (grasp.H, "height")):
+            for r in np.flatnonzero(g[:, col] > diag):
+                k, i = keys[r]
+                problems.append(f"{lp}: {k}[{i}]: {name} {g[r, col]:g} is longer than the diagonal of the "
+                                f"{w}x{h} image ({diag:.0f} px)")
         counts["images"] += 1
         counts["objects"] += n_obj
         counts["grasps"] += len(g)

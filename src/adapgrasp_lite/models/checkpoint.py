@@ -159,16 +159,187 @@ def _verify_digest(ck: dict, path) -> None:
                               f"restore it or train it again")
 
 
+# ---- what a config costs, before the model is built -------------------------------------------
+# The paper's AdapGraspNet has 81 M parameters and about 2 GB of activations at batch 1 (480 x 640);
+# a config that implies far more is refused before anything is allocated: `input_size [30000,
+# 40000]` in an 860 KB checkpoint made `predict` allocate 14.4 GB, `filters [4096]*6` built a 3.1 GB
+# model before its weights were looked at.
+MAX_PARAMS = 300_000_000
+MAX_MEMORY_BYTES = 16 << 30     # parameters + activations of one image (float32)
+
+
+def _default_config(model: str):
+    if model == "adapgrasp":
+        from adapgrasp_lite.models.adapgrasp.config import ModelConfig
+
+        return ModelConfig().to_dict()
+    from adapgrasp_lite.models import baselines
+
+    return baselines.default_config(model) if model in baselines.NAMES else None
+
+
+class _NoInit(torch.overrides.TorchFunctionMode):
+    """In-place tensor methods (`normal_`, `fill_`, ... the weight initialisers) on meta tensors do
+    nothing: their meta kernels are Python code whose first use imports seconds of torch._refs."""
+
+    def __torch_function__(self, func, types, args=(), kwargs=None):
+        name = getattr(func, "__name__", "")
+        if name.endswith("_") and not name.endswith("__") and args and torch.is_tensor(args[0]) and args[0].is_meta:
+            return args[0]
+        return func(*args, **(kwargs or {}))
+
+
+def memory_estimate(model: str, config: dict) -> tuple[int, int]:
+    """(parameters, bytes of parameters and batch-1 activations) that `config` implies, without
+    allocating: the detector is built on torch's "meta" device (shapes only) and its convolutional
+    part run on a meta image of `input_size`, summing every layer's output; AdapGraspNet's
+    transformer adds its tokens x hidden_dim per layer and, with dense attention, the tokens^2 x
+    nheads attention maps of the encoder and the (queries + dn_number)^2 ones of the decoder."""
+    with torch.device("meta"), _NoInit():
+        det = build_detector(model, config)
+    params = sum(p.numel() for p in det.parameters())
+    acts = [0]
+    hooks = [m.register_forward_hook(lambda m, i, o: acts.__setitem__(0, acts[0] + (o.numel() if torch.is_tensor(o)
+                                                                                  else 0)))
+             for m in det.modules() if not list(m.children())]
+    h, w = (int(v) for v in det.config["input_size"])
+    conv = getattr(det, "net", None) or getattr(det, "backbone", None)
+    try:
+        with torch.no_grad():
+            conv(torch.empty(1, 3, h, w, device="meta"))
+    finally:
+        for hk in hooks:
+            hk.remove()
+    total = acts[0]
+    if model == "adapgrasp":
+        c = det.config
+        tokens = sum(max(1, h // s) * max(1, w // s) for s in c["feature_strides"])
+        queries = c["num_queries"] + (c["dn_number"] if c.get("use_dn", True) else 0)
+        total += tokens * (c["hidden_dim"] * 8 + c["dim_feedforward"]) * c["enc_layers"]
+        total += queries * (c["hidden_dim"] * 8 + c["dim_feedforward"]) * c["dec_layers"]
+        if c.get("attention") == "dense":
+            total += tokens * tokens * c["nheads"] * c["enc_layers"]
+        total += queries * queries * c["nheads"] * c["dec_layers"] + queries * tokens * c["nheads"] * c["dec_layers"]
+    return params, 4 * (params + total)
+
+
+def _within_presets(model: str, config: dict, base: dict) -> bool:
+    """Whether no size of `config` exceeds what the shipped configs use (each integer field, entry by
+    entry, at most its largest value among the presets and the defaults; the feature strides at
+    least their smallest): such a config costs at most what the paper preset costs."""
+    refs = [base]
+    if model == "adapgrasp":
+        from adapgrasp_lite.models.adapgrasp.config import PRESETS
+
+        refs += [p.to_dict() for p in PRESETS.values()]
+
+    def ints(v):
+        v = v if isinstance(v, (list, tuple)) else [v]
+        return [x for x in v if isinstance(x, int) and not isinstance(x, bool)] if len(v) <= 16 else None
+
+    for k, v in config.items():
+        mine = ints(v)
+        if mine is None:
+            return False
+        ref = [ints(r[k]) for r in refs if k in r and ints(r[k])]
+        if not mine or not ref:
+            continue
+        if k == "feature_strides":
+            if min(mine) < min(min(r) for r in ref):
+                return False
+            continue
+        cap = max(max(r) for r in ref)
+        if max(mine) > max(cap, 1) or (isinstance(v, (list, tuple)) and len(v) > max(len(r) for r in ref)):
+            return False
+    return True
+
+
+def check_budget(model: str, config: dict, source) -> None:
+    """CheckpointError naming `source` and the field when `config` implies more than MAX_PARAMS
+    parameters or MAX_MEMORY_BYTES of memory (`memory_estimate`), or an input_size beyond the
+    largest image read (fileio.MAX_SIDE); nothing is allocated. The field named is the one whose
+    default value lowers the estimate most. Test detectors (no default config) are not checked."""
+    base = _default_config(model)
+    if base is None or not isinstance(config, dict):
+        return
+    size = config.get("input_size", base.get("input_size"))
+    if (not isinstance(size, (list, tuple)) or len(size) != 2
+            or not all(isinstance(v, int) and not isinstance(v, bool) and 1 <= v <= fileio.MAX_SIDE for v in size)):
+        raise CheckpointError(f"{source}: the field 'input_size' must be [H, W] of integers 1..{fileio.MAX_SIDE} "
+                              f"(the largest image read), got {str(size)[:60]}")
+
+    if _within_presets(model, config, base):
+        return   # no size beyond the presets' (the meta estimate costs seconds: torch imports its decompositions)
+
+    def cost(cfg):
+        try:
+            n, b = memory_estimate(model, cfg)
+        except (TypeError, ValueError, KeyError, RuntimeError, OverflowError, AttributeError, ZeroDivisionError):
+            return None, None
+        return n, b
+
+    n, b = cost(config)
+    if n is None or (n <= MAX_PARAMS and b <= MAX_MEMORY_BYTES):
+        return   # within bounds; a config that cannot be built is reported by the build itself
+    field, best = None, b
+    for k, v in config.items():
+        if k in base and base[k] != v and isinstance(v, (int, list, tuple)) and not isinstance(v, bool):
+            _, b2 = cost({**config, k: base[k]})
+            if b2 is not None and b2 < best:
+                field, best = k, b2
+    what = (f"{n / 1e6:.0f} million parameters (at most {MAX_PARAMS / 1e6:.0f} million)" if n > MAX_PARAMS else
+            f"about {b / 2**30:.1f} GiB of memory for one image (at most {MAX_MEMORY_BYTES >> 30} GiB)")
+    named = f"the field {field!r} ({str(config[field])[:40]})" if field else "its sizes"
+    raise CheckpointError(f"{source}: {named} implies {what}; refused before building the model")
+
+
+def nonfinite_tensor(tensors: dict):
+    """(name, 'NaN' | 'Inf') of the first floating tensor of `tensors` (name -> tensor) that is
+    not finite, else None."""
+    for k, v in tensors.items():
+        if torch.is_tensor(v) and v.is_floating_point() and not torch.isfinite(v).all():
+            return k, "NaN" if torch.isnan(v).any() else "Inf"
+    return None
+
+
+def check_resume_state(ck: dict, path) -> None:
+    """CheckpointError naming `path` unless `ck` carries a usable resume state: the optimiser
+    state and the RNG state (a model-only snapshot `checkpoint_epochNN.pt` has neither), every
+    optimiser tensor finite (a NaN there would surface later as a non-finite loss)."""
+    missing = [k for k in ("optimizer", "rng") if not isinstance(ck.get(k), dict)]
+    if missing:
+        raise CheckpointError(f"{path} holds no {' or '.join(missing)} state, so the run cannot continue from it "
+                              f"(a model-only snapshot such as checkpoint_epochNN.pt?); restore the run's own "
+                              f"checkpoint.pt, or train with --force to start anew")
+    state = ck["optimizer"].get("state", {})
+    flat = {f"optimizer.state[{p}].{k}": v for p, st in (state.items() if isinstance(state, dict) else ())
+            if isinstance(st, dict) for k, v in st.items()}
+    bad = nonfinite_tensor(flat)
+    if bad is not None:
+        raise CheckpointError(f"{path}: the optimiser state tensor {bad[0]} holds {bad[1]} (the file is damaged); "
+                              f"restore it, or train with --force to start anew")
+
+
+def damaged_resume_state(path, e: BaseException) -> CheckpointError:
+    """The line for a resume state that does not fit the model (a KeyError, IndexError, ValueError
+    from the optimiser's or RNG's load_state_dict)."""
+    return CheckpointError(f"{path}: its optimiser or RNG state does not fit this run ({type(e).__name__}: "
+                           f"{str(e).strip().splitlines()[0][:80] if str(e).strip() else ''}); the file is damaged: "
+                           f"restore it, or train with --force to start anew")
+
+
 def detector_from_checkpoint(ck: dict, path="checkpoint"):
-    """Rebuild the detector of a loaded checkpoint dict and load its weights (CPU, train mode)."""
+    """Rebuild the detector of a loaded checkpoint dict and load its weights (CPU, train mode).
+    The config's cost is bounded first (`check_budget`), every weight must be finite."""
+    check_budget(ck["model_name"], ck["config"], f"{path}: config")
     try:
         det = build_detector(ck["model_name"], ck["config"])
     except (TypeError, ValueError, KeyError) as e:
         raise CheckpointError(f"{path} was written for another model configuration: cannot build "
                               f"{ck['model_name']!r} from its config ({e})") from None
-    bad = next((k for k, v in ck["model"].items() if v.is_floating_point() and torch.isnan(v).any()), None)
+    bad = nonfinite_tensor(ck["model"])
     if bad is not None:
-        raise CheckpointError(f"{path}: the weight {bad!r} holds NaN; the model cannot predict (retrain it)")
+        raise CheckpointError(f"{path}: the weight {bad[0]!r} holds {bad[1]}; the model cannot predict (retrain it)")
     missing, unexpected = _state_mismatch(det, ck["model"])
     if missing or unexpected:
         raise CheckpointError(f"{path} was written for another model configuration: "

@@ -54,21 +54,23 @@ def resolve_config(model: str, config) -> tuple[str, dict]:
     default (`baselines.default_config(name)`), used for any preset name.
     """
     if isinstance(config, dict):
-        return str(config.get("preset", "custom")), dict(config)
+        return str(config.get("preset", "custom")), checked_config(model, dict(config), "the config")
     config = str(config)
     if config.endswith(".json"):
         p = Path(config)
         if not p.exists():
             raise FileNotFoundError(f"config file {p} does not exist")
         try:
-            d = json.loads(fileio.read_text(p))
+            d = fileio.loads_strict(fileio.read_text(p), f"config file {p}")
+        except fileio.DuplicateKeyError:
+            raise
         except (OSError, UnicodeDecodeError) as e:
             raise ValueError(f"config file {p} cannot be read ({e})") from None
-        except (json.JSONDecodeError, RecursionError) as e:
+        except (ValueError, RecursionError) as e:
             raise ValueError(f"config file {p} is not valid JSON: {e}") from None
         if not isinstance(d, dict):
             raise ValueError(f"config file {p} must hold a JSON object")
-        return str(d.get("preset", p.stem)), d
+        return str(d.get("preset", p.stem)), checked_config(model, d, f"config file {p}")
     if model == "adapgrasp":
         from adapgrasp_lite.models import adapgrasp as _model
 
@@ -85,6 +87,56 @@ def resolve_config(model: str, config) -> tuple[str, dict]:
         return config, dict(baselines.default_config(model))
     # test detectors registered in DETECTORS carry their own default
     return config, {}
+
+
+def allowed_keys(model: str) -> tuple[str, ...] | None:
+    """The keys a config of `model` may hold: its model fields, the recipe (schedule) keys it uses
+    and "preset"; None for a detector without a schema (tests' detectors). A baseline has no
+    `backbone.*` parameters, so `lr_backbone` is not one of its keys."""
+    if model == "adapgrasp":
+        from dataclasses import fields
+
+        from adapgrasp_lite.models.adapgrasp.config import ModelConfig
+
+        return tuple(sorted({f.name for f in fields(ModelConfig)} | set(SCHEDULE_KEYS) | {"preset"}))
+    if model in MODELS:
+        from adapgrasp_lite.models import baselines
+
+        recipe = {k for k in SCHEDULE_KEYS if k != "lr_backbone"}
+        return tuple(sorted(set(baselines.default_config(model)) | recipe | {"preset"}))
+    return None
+
+
+def checked_config(model: str, config: dict, source: str = "the config") -> dict:
+    """`config` checked against the schema of `model` (`allowed_keys`); for a baseline, completed
+    with its defaults (`baselines.default_config`), so that the recipe keys a file leaves out keep
+    the baseline's values (no weight decay, no clipping) instead of the generic ones.
+
+    ValueError naming `source` and the key: a key the model does not have (with the keys allowed),
+    a recipe key it does not use, or a config written for another model (named first)."""
+    allowed = allowed_keys(model)
+    if allowed is None:
+        return config
+    unknown = [k for k in config if k not in allowed]
+    if unknown:
+        others = [m for m in MODELS if m != model and not [k for k in config if k not in allowed_keys(m)]]
+        if config.get("name") in MODELS and config.get("name") != model:
+            others = [config["name"]]
+        listed = f"{', '.join(repr(k) for k in unknown[:6])}{f' and {len(unknown) - 6} more' if len(unknown) > 6 else ''}"
+        if others:
+            what = f"{source} is a config of {others[0]}, not of {model} ({len(unknown)} key(s) {model} does not have: {listed})"
+        elif unknown == ["lr_backbone"]:
+            what = f"{source}: the recipe key 'lr_backbone' is not used by {model} (it has no backbone parameters)"
+        else:
+            what = f"{source}: unknown key(s) {listed} for {model}"
+        raise ValueError(f"{what}; allowed keys: {', '.join(allowed)}")
+    if model in MODELS[1:]:
+        from adapgrasp_lite.models import baselines
+
+        if config.get("name", model) != model:
+            raise ValueError(f"{source} is a config of {config['name']!r}, not of {model} (field 'name')")
+        config = {**baselines.default_config(model), **config}
+    return config
 
 
 def with_dn(model: str, config: dict, dn: bool) -> dict:

@@ -168,6 +168,29 @@ def read_text(path) -> str:
     return read_bytes(path).decode("utf-8")
 
 
+class DuplicateKeyError(ValueError):
+    """A JSON object with the same key twice (`loads_strict`): Python's json keeps the last value
+    silently, so a label with a repeated category key would lose grasps without a word."""
+
+
+def loads_strict(text: str, source):
+    """`json.loads(text)`, except that a key repeated inside one object is a DuplicateKeyError
+    naming `source` (the file) and the key. The one JSON decoder for everything we read that we
+    did not just write (labels, configs, dataset.json, results); other errors are json's own."""
+    def pairs(items):
+        out = {}
+        for k, v in items:
+            if k in out:
+                detail = f"the key {k[:60]!r} appears twice in one JSON object (keys must be unique; remove one)"
+                err = DuplicateKeyError(f"{source}: {detail}")
+                err.key, err.detail = k, detail
+                raise err
+            out[k] = v
+        return out
+
+    return json.loads(text, object_pairs_hook=pairs)
+
+
 def is_regular(path) -> bool:
     """Whether `path` is a regular file (following symlinks); False when it cannot be stat'ed."""
     import stat
