@@ -75,6 +75,10 @@ def test_ship_run_slims_to_model_only_half_precision_within_tolerance(tiny, tmp_
         assert torch.allclose(v.float(), full["model"][k].float(), rtol=1e-3, atol=1e-3), k
     assert json.loads((tmp_path / "run" / "run.json").read_text()) == record
     assert record["threads"] == 1 and record["epochs"] == 2 and record["cpu_hours"] >= 0
+    # the float64 replay ran on the data the run trained on: its one step (the tiny set is one
+    # batch) within float32's drift of the run's, where the book set's would give 8 steps, 11 % off
+    assert record["replay_float64"]["losses"] == pytest.approx(
+        full["history"][0]["step_losses"], rel=artifacts.LINK_RTOL)
     # a finished run is returned as it is, from the slim file
     assert train.train("tiny", tiny, tmp_path / "run", epochs=2, seed=0, progress=False) == ck_path
 

@@ -141,9 +141,10 @@ LINK_STEP0_RTOL = 1e-6   # the replay's first loss against the float32 run's (fl
 LINK_RTOL = 0.01         # its losses against the float32 ones (measured: <= 0.52 % over 8 steps)
 
 
-def replay_float64(run) -> list[float]:
+def replay_float64(run, data=None) -> list[float]:
     """The float64 replay of the first REPLAY_STEPS steps of the run folder `run`, from the
-    settings its checkpoint records; the loss of each step."""
+    settings its checkpoint records; the loss of each step. `data` is the dataset folder the run
+    trained on (default: its profile's, `dataset_dir`, which is where every prepared run trains)."""
     import torch
 
     from adapgrasp_lite.models import checkpoint
@@ -154,7 +155,7 @@ def replay_float64(run) -> list[float]:
     before = torch.get_num_threads()
     torch.set_num_threads(1)
     try:
-        row = train.train(s["model"], dataset_dir(s["profile"]), Path(run) / ".replay",
+        row = train.train(s["model"], dataset_dir(s["profile"]) if data is None else data, Path(run) / ".replay",
                           config={**s["config"], "preset": s["preset"]},
                           profile=s["profile"], epochs=s["epochs"], seed=s["seed"], dn=s["dn"], fgw_gaw=s["fgw_gaw"],
                           progress=False, max_steps=steps, replay_dtype="float64")
@@ -163,10 +164,11 @@ def replay_float64(run) -> list[float]:
     return row["step_losses"]
 
 
-def record_replay(run, trained_on: dict | None = None) -> dict:
-    """Add the float64 replay (`replay_float64`) and the training machine's kernel fingerprint to
-    `run/run.json`; returns the record. `trained_on` is the fingerprint of the machine that trained
-    (default: this one); fields it lacks are None (not recorded)."""
+def record_replay(run, trained_on: dict | None = None, data=None) -> dict:
+    """Add the float64 replay (`replay_float64`, on the dataset folder `data`, default the
+    profile's) and the training machine's kernel fingerprint to `run/run.json`; returns the
+    record. `trained_on` is the fingerprint of the machine that trained (default: this one);
+    fields it lacks are None (not recorded)."""
     import json
 
     from adapgrasp_lite.models import numerics
@@ -177,7 +179,7 @@ def record_replay(run, trained_on: dict | None = None) -> dict:
     here = numerics.kernel_fingerprint()
     trained = {k: (trained_on or here).get(k) for k in here}
     record["kernels"] = trained
-    record["replay_float64"] = {"losses": replay_float64(run), "recorded_on": here, "git_commit": git_commit()}
+    record["replay_float64"] = {"losses": replay_float64(run, data), "recorded_on": here, "git_commit": git_commit()}
     fileio.write_json(run / "run.json", record)
     return record
 
@@ -269,7 +271,7 @@ def ship_run(run: Path, data, threads: int = 1, wall_s: float | None = None, kee
     from adapgrasp_lite.util import fileio
 
     fileio.write_json(run / "run.json", record)
-    return record_replay(run)
+    return record_replay(run, data=data)   # replayed on the data it trained on, not the profile's
 
 
 # Run-folder tags of the ablation arms, shared by `reproduce`, `experiments` and `prepare`.
