@@ -105,11 +105,13 @@ def build_parser() -> argparse.ArgumentParser:
     nb.add_argument("--profile", default="book")
     nb.add_argument("--out", default="build/notebooks")
     nb.add_argument("--only", nargs="*", default=None, help="notebook name stems to run")
+    nb.add_argument("--force", action="store_true", help="replace files in --out that notebooks did not write")
     nb.set_defaults(func=_call("book.notebooks:main"))
     rp = sub.add_parser("report", help="the reproduction report: every paper number beside ours and a verdict "
                         "per claim, from the profile's results files, as report.json and report.csv")
     rp.add_argument("--profile", default="book")
     rp.add_argument("--out", default=None, help="folder for report.json and report.csv (default: the results folder)")
+    rp.add_argument("--force", action="store_true", help="replace a report.json / report.csv that report did not write")
     rp.set_defaults(func=_call("book.report:main"))
     return p
 

@@ -15,6 +15,10 @@ Conventions:
   removes any earlier copy and leaves `<out>/NN_name.failed.ipynb` (with the error in its
   outputs) for inspection.
 - `<out>/timings.json` records the seconds each notebook took in the last run.
+- What it writes carries our marker (`MARK`: `written_by` in timings.json, the notebook
+  metadata of `util.markers.mark_notebook` in each copy), and `main` checks every output before
+  the first chapter runs (`check_outputs`): never a source notebook, never inside the project's
+  source folders, never a file it did not write unless `--force`.
 - The executed copy has one parameters cell, holding the values that ran: papermill adds its
   own "injected-parameters" cell after the notebook's; `merge_parameters` folds it into the
   notebook's cell (keeping that cell's tags), so a reader never sees two disagreeing values.
@@ -32,6 +36,7 @@ from adapgrasp_lite.util import fileio
 from adapgrasp_lite.core import profiles
 
 KERNEL = "python3"
+MARK = "adapgrasp-lite notebooks"   # outputs.marker("notebooks")
 DEFAULT_TIMEOUT = 3600  # seconds per cell
 
 
@@ -123,10 +128,14 @@ def run_notebook(path, out, profile: str = "book", timeout: int | None = DEFAULT
     """
     import papermill
 
+    from adapgrasp_lite.util import markers
+
     profiles.get(profile)
     path, out = Path(path).resolve(), Path(out)
     if not path.exists():
         raise NotebookError(f"{path}: no such notebook")
+    if out.resolve() == path or (out.exists() and os.path.samefile(out, path)):
+        raise NotebookError(f"{out} is the source notebook {path}; write the executed copy elsewhere")
     out.parent.mkdir(parents=True, exist_ok=True)
     failed = out.with_name(out.stem + ".failed.ipynb")
     if failed.exists():
@@ -139,13 +148,18 @@ def run_notebook(path, out, profile: str = "book", timeout: int | None = DEFAULT
             )
         except Exception as exc:  # papermill's own errors and kernel start-up failures alike
             if Path(tmp).exists() and Path(tmp).stat().st_size > 0:
+                try:
+                    nb = markers.mark_notebook(json.loads(Path(tmp).read_text()), MARK)
+                    Path(tmp).write_text(json.dumps(nb, indent=1, ensure_ascii=False) + "\n")
+                except ValueError:   # not JSON: kept as papermill left it (then it is not ours)
+                    pass
                 os.replace(tmp, failed)
             if out.exists():  # an executed copy from an earlier run would now be stale
                 out.unlink()
             saved = f" (outputs up to the error: {failed})" if failed.exists() else ""
             raise NotebookError(_describe_failure(path, exc) + saved) from exc
-        executed = json.loads(Path(tmp).read_text())
-        Path(tmp).write_text(json.dumps(merge_parameters(executed), indent=1, ensure_ascii=False) + "\n")
+        executed = markers.mark_notebook(merge_parameters(json.loads(Path(tmp).read_text())), MARK)
+        Path(tmp).write_text(json.dumps(executed, indent=1, ensure_ascii=False) + "\n")
     return out
 
 
@@ -172,7 +186,7 @@ def run_all(profile: str = "book", out="build/notebooks", only=None, folder=None
             print(f"[{i}/{len(paths)}] {p.stem} ok in {done[-1].seconds:.1f} s", file=stream, flush=True)
     finally:
         fileio.write_json(out / "timings.json", {
-            "profile": profile,
+            "written_by": MARK, "profile": profile,
             "seconds": {o.name: round(o.seconds, 1) for o in done},
             "total_s": round(time.time() - start, 1),
             "completed": len(done),
@@ -184,13 +198,30 @@ def run_all(profile: str = "book", out="build/notebooks", only=None, folder=None
     return done
 
 
+def check_outputs(out, paths: list[Path], force: bool = False) -> None:
+    """OutputError, before any chapter runs, for an --out that is (or would overwrite) a source
+    notebook, lies inside the project's source folders or a dataset, or holds a file this
+    runner did not write (an executed or failed copy, timings.json) that it would replace or
+    delete, unless `force` (which names each such file on stderr)."""
+    from adapgrasp_lite.util import outputs
+
+    inputs = {"notebooks/": notebooks_dir(), **{f"notebook {p.name}": p for p in paths}}
+    guard = outputs.Guard("notebooks", inputs=inputs, force=force)
+    longest = max((p.stem + ".failed.ipynb" for p in paths), key=len, default="00_a_chapter_name.ipynb")
+    out = guard.folder("--out", out, longest_name=longest)
+    for p in paths:
+        guard.file("--out", out / p.name, mark=MARK, kind="ipynb")
+        guard.file("--out", out / (p.stem + ".failed.ipynb"), mark=MARK, kind="ipynb")
+    guard.file("--out", out / "timings.json", mark=MARK, kind="json")
+
+
 def main(args) -> int:
     """`adapgrasp notebooks`: 0 when every notebook ran, 1 (and one line on stderr) otherwise.
-    The --out folder is checked first (`outputs.Guard`: not inside a dataset folder)."""
-    from adapgrasp_lite.util import errors, outputs
+    Every output is checked first (`check_outputs`)."""
+    from adapgrasp_lite.util import errors
 
     try:
-        outputs.Guard("notebooks").folder("--out", args.out, longest_name="00_a_chapter_name.ipynb")
+        check_outputs(args.out, discover(None, args.only), force=getattr(args, "force", False))
         run_all(profile=args.profile, out=args.out, only=args.only)
     except (NotebookError, ValueError) as exc:
         return errors.fail("notebooks", exc)

@@ -24,6 +24,7 @@ reader checks a verdict in one file.
 from __future__ import annotations
 
 import csv
+import hashlib
 import io
 import json
 import math
@@ -551,19 +552,46 @@ def write(profile: str, out_dir=None) -> dict:
     report = build(profile)
     out = Path(out_dir) if out_dir is not None else reproduce.results_dir(profile)
     report["provenance"] = results.provenance(f"adapgrasp report --profile {profile}", profile, [])
+    text = to_csv(report)
+    report["written_by"], report["csv_sha256"] = MARK, hashlib.sha256(text.encode()).hexdigest()
+    fileio.write_text(out / "report.csv", text)   # first: report.json vouches for it
     fileio.write_json(out / "report.json", report)
-    fileio.write_text(out / "report.csv", to_csv(report))
     report["files"] = [artifacts.project_relative(out / n) for n in ("report.json", "report.csv")]
     return report
 
 
+MARK = "adapgrasp-lite report"   # outputs.marker("report")
+
+
+def check_outputs(out, force: bool = False) -> None:
+    """OutputError for an --out folder whose report.json / report.csv this command did not
+    write, unless `force` (which names them on stderr). report.json is ours when it carries
+    `written_by` MARK; report.csv (CSV has no place for a marker) when that report.json records
+    its SHA-256 (`csv_sha256`): a hand-edited CSV is someone's file."""
+    from adapgrasp_lite.util import outputs
+
+    guard = outputs.Guard("report", force=force)
+    folder = guard.folder("--out", out, longest_name="report.json")
+    js, cs = folder / "report.json", folder / "report.csv"
+    ours_json = outputs.made_by(js, MARK, "json")
+    guard.file("--out", js, mark=MARK, kind="json")
+    try:
+        recorded = json.loads(fileio.read_text(js)).get("csv_sha256") if ours_json else None
+        ours_csv = recorded is not None and fileio.sha256_file(cs) == recorded
+    except (OSError, ValueError, AttributeError):
+        ours_csv = False
+    fileio.check_output_file(cs)
+    guard.existing("--out", cs, ours_csv, "is not the CSV that our report.json beside it records")
+
+
 def main(args) -> int:
-    """`adapgrasp report --profile P [--out DIR]`: write the report; 1 and one line on a bad results file."""
-    from adapgrasp_lite.util import errors, outputs
+    """`adapgrasp report --profile P [--out DIR] [--force]`: write the report; 1 and one line on
+    a bad results file or an --out holding report files this command did not write."""
+    from adapgrasp_lite.util import errors
 
     try:
         if args.out is not None:
-            outputs.Guard("report").folder("--out", args.out, longest_name="report.json")
+            check_outputs(args.out, force=getattr(args, "force", False))
         r = write(args.profile, args.out)
     except errors.UsageError as exc:
         return errors.fail("report", exc, 2)

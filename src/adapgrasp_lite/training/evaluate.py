@@ -187,7 +187,8 @@ def evaluate_main(args) -> int:
                                else f"dataset folder is not a folder ({data})")
         out = args.out if args.out else ck_path.parent / f"metrics_{args.split}.json"
         out = outputs.Guard(cmd, inputs={"CHECKPOINT": ck_path, "--data": data},
-                            force=getattr(args, "force", False)).file("--out", out, mark=outputs.marker(cmd))
+                            force=getattr(args, "force", False)).file("--out", out, mark=outputs.marker(cmd),
+                                                                     kind="json")
         det = load_detector(ck_path)
         info = det.checkpoint_info
         scan.require_valid(data, [args.split])
@@ -287,7 +288,7 @@ def predict_main(args) -> int:
         ck_path = resolve_checkpoint(args.checkpoint)
         guard = outputs.Guard(cmd, inputs={"CHECKPOINT": ck_path, "IMAGE": args.image},
                               force=getattr(args, "force", False))
-        out = guard.file("--out", args.out, mark=outputs.marker(cmd))
+        out = guard.file("--out", args.out, mark=outputs.marker(cmd), kind="json")
         draw = guard.file("--draw", args.draw, mark=outputs.marker(f"{cmd} --draw")) if args.draw else None
         image = read_image(args.image)
         det = load_detector(ck_path)

@@ -25,6 +25,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import random
+import re
 import sys
 import time
 from pathlib import Path
@@ -32,7 +33,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from adapgrasp_lite.util import errors, fileio
+from adapgrasp_lite.util import errors, fileio, temporaries
 from adapgrasp_lite.core import grasp, profiles
 from adapgrasp_lite.models.checkpoint import (
     CHECKPOINT_FORMAT,
@@ -251,37 +252,64 @@ def run_settings(model: str, data, config="cpu", profile: str = "book", epochs: 
     })
 
 
-# Files of a run folder that `--force` (and `replace_other`) remove before training anew.
-RUN_FILES = ("checkpoint.pt", "checkpoint_epoch*.pt", "log.jsonl", "run.json", "metrics_*.json",
-             ".checkpoint*.pt.*", ".log.jsonl.*")   # the last two: TEMPORARIES
+# Files of a run folder that `--force` (and `replace_other`) remove before training anew, and
+# the atomic writes' temporary twins of what train writes (`temporaries.is_temporary`: only names of
+# exactly that pattern, so a user's `.checkpoint.pt.orig` or `.log.jsonl.bak` is never one).
+RUN_FILES = ("checkpoint.pt", "checkpoint_epoch*.pt", "log.jsonl", "run.json", "metrics_*.json")
 LOCK_NAME = ".train.lock"
 
 
-def clear_run(out) -> list[str]:
-    """Remove the files of a run (RUN_FILES) from the folder `out`; returns their names. Other
-    files are left alone."""
+def _written_by_train(name: str) -> bool:
+    return name in ("checkpoint.pt", "log.jsonl") or re.fullmatch(r"checkpoint_epoch\d+\.pt", name) is not None
+
+
+def clear_run(out, stream=None) -> list[str]:
+    """Remove the files of a run (RUN_FILES, and temporaries) from the folder `out`; returns
+    their names, each also printed to `stream` when given (what `--force` deletes). Other files
+    are left alone."""
     out, gone = Path(out), []
     for pattern in RUN_FILES:
         for f in sorted(out.glob(pattern)):
             if f.is_file() or f.is_symlink():
                 f.unlink()
                 gone.append(f.name)
+    gone += clear_temporaries(out)
+    for name in gone if stream is not None else ():
+        print(f"adapgrasp train --force: deleted {out / name}", file=stream)
     return gone
-
-
-TEMPORARIES = (".checkpoint*.pt.*", ".log.jsonl.*")   # atomic writes' twins (fileio.atomic_path)
 
 
 def clear_temporaries(out) -> list[str]:
     """Remove the temporary files an interrupted run left in `out` (a SIGKILL leaves the twin of
-    the checkpoint it was writing); called with the folder's lock held, so no writer owns them."""
-    out, gone = Path(out), []
-    for pattern in TEMPORARIES:
-        for f in sorted(out.glob(pattern)):
-            if f.is_file() and not f.is_symlink():
-                f.unlink()
-                gone.append(f.name)
-    return gone
+    the checkpoint it was writing): only our temporaries of the files train writes, never
+    through a symlink; called with the folder's lock held, so no writer owns them."""
+    return temporaries.remove_stale_temporaries(out, of=_written_by_train)
+
+
+def foreign_files(out: Path, settings: dict, ck: dict | None) -> list[str]:
+    """The files in `out` that this run would replace and that are not its own: a log.jsonl
+    that is not (a prefix of) the history recorded in the run's checkpoint.pt `ck` (any
+    log.jsonl when there is no checkpoint.pt), a checkpoint_epochNN.pt still to be written that
+    is not a checkpoint of these settings."""
+    bad, log = [], out / "log.jsonl"
+    if log.exists() or log.is_symlink():
+        try:
+            rows = read_log(log)
+        except (OSError, ValueError):
+            rows = None
+        history = _jsonable(ck.get("history", [])) if ck is not None else None
+        if rows is None or history is None or rows != history[:len(rows)]:
+            bad.append(log.name)
+    for e in snapshot_epochs(settings["epochs"]):
+        f = out / f"checkpoint_epoch{e:02d}.pt"
+        if e > (int(ck["epoch"]) if ck is not None else 0) and (f.exists() or f.is_symlink()):
+            try:
+                ours = load_checkpoint(f).get("settings") == settings
+            except (CheckpointError, OSError):
+                ours = False
+            if not ours:
+                bad.append(f.name)
+    return bad
 
 
 def _has_split(data, split: str) -> bool:
@@ -366,7 +394,7 @@ def _train(model, data: Path, out: Path, settings: dict, resume, progress, eval_
     # bit-identical to a fresh run, so "trains what is missing" and --resume share one path.
     start_epoch, history, ck = 0, [], None
     if max_steps is None and force and rank == 0:
-        clear_run(out)
+        clear_run(out, stream=sys.stderr)
     if max_steps is None and rank == 0:
         clear_temporaries(out)
     if max_steps is None and rank == 0 and not _has_split(data, "val"):
@@ -397,6 +425,15 @@ def _train(model, data: Path, out: Path, settings: dict, resume, progress, eval_
             return final
     elif resume:
         raise FileNotFoundError(f"--resume: {final} does not exist")
+    foreign = foreign_files(out, settings, ck) if max_steps is None and rank == 0 else []
+    if foreign and not replace_other:
+        raise CheckpointError(f"{out} holds {', '.join(foreign)}, not written by this run (no checkpoint.pt of "
+                              f"these settings records them); train with --force to delete them and train anew, "
+                              f"or choose another --out")
+    if foreign:
+        print(f"note: {out} held {', '.join(foreign)} of another run; cleared the run's files to train anew",
+              file=sys.stderr)
+        clear_run(out)
 
     torch.manual_seed(seed)
     if dtype == torch.float64:   # the replay: initial weights that are the same bits on every CPU

@@ -3,71 +3,18 @@ from __future__ import annotations
 
 import json
 import os
-import re
 import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
+from adapgrasp_lite.util.temporaries import TEMP_PREFIX, temporary_name
 
 _ACTIVE: set = set()   # temporary files of the atomic writes under way in this process
-
-# The temporary twin of `NAME` is `.adapgrasp-tmp.NAME.XXXXXXXX<suffix of NAME>` (X: mkstemp's
-# random part, [a-z0-9_]). The tool's name in the prefix keeps users' files out of the pattern: a
-# hidden `.checkpoint.pt.orig` or `.log.jsonl.bak` is not a temporary, and clean-ups
-# (`remove_stale_temporaries`) delete only names `is_temporary` accepts.
-TEMP_PREFIX = ".adapgrasp-tmp."
-_TEMP_RE = re.compile(r"\.adapgrasp-tmp\.(?P<name>.+)\.[a-z0-9_]{8}(?P<suffix>(\.[^.]*)?)", re.DOTALL)
-
-
-def temporary_name(name: str, random_part: str = "XXXXXXXX") -> str:
-    """The name `atomic_path` gives the temporary twin of the file `name` (with `random_part`)."""
-    return f"{TEMP_PREFIX}{name}.{random_part}{Path(name).suffix}"
-
-
-def is_temporary(name: str, of=None) -> bool:
-    """Whether the file name `name` is one of our temporaries (exactly the pattern of
-    `temporary_name`, the suffix that of the final name); `of`: only a twin of one of these
-    final names (an iterable of names, or a callable taking the final name)."""
-    m = _TEMP_RE.fullmatch(name)
-    if m is None or m["suffix"] != Path(m["name"]).suffix:
-        return False
-    if of is None:
-        return True
-    return bool(of(m["name"])) if callable(of) else m["name"] in set(of)
-
-
-def remove_stale_temporaries(folder, of=None) -> list[str]:
-    """Delete the temporaries (`is_temporary(name, of)`) that an interrupted writer left in
-    `folder`, and nothing else; returns their names. Never follows a symlink: the folder itself
-    must be a real folder (a symlinked folder is skipped), only regular files owned by this user
-    are removed (lstat), a symlink named like a temporary is left alone. Call it with the
-    folder's lock held, so that no live writer owns them."""
-    import stat
-
-    folder, gone = Path(folder), []
-    try:
-        if not stat.S_ISDIR(os.lstat(folder).st_mode):
-            return gone
-        names = sorted(os.listdir(folder))
-    except OSError:
-        return gone
-    for name in names:
-        if not is_temporary(name, of):
-            continue
-        f = folder / name
-        try:
-            st = os.lstat(f)
-            if stat.S_ISREG(st.st_mode) and st.st_uid == os.getuid():
-                os.unlink(f)
-                gone.append(name)
-        except OSError:
-            continue
-    return gone
 
 
 def remove_temporaries() -> None:
     """Delete the temporary files of the atomic writes under way: what a process that is being
-    terminated calls before it exits (`workers`' SIGTERM handler), so no `.NAME.XXXX` is left."""
+    terminated calls before it exits (`workers`' SIGTERM handler), so no temporary is left."""
     for tmp in list(_ACTIVE):
         try:
             os.unlink(tmp)
@@ -314,11 +261,6 @@ def _long_component(path: Path):
     return next((c for c in path.parts if len(os.fsencode(c)) > NAME_MAX), None)
 
 
-def _twin(name: str) -> str:
-    """The longest name `atomic_path` gives the temporary twin of the file `name`."""
-    return temporary_name(name)
-
-
 def _path_max(folder: Path) -> int:
     """The longest path (bytes) the system accepts, from the nearest existing folder."""
     for f in (folder, *folder.parents):
@@ -335,7 +277,7 @@ def _check_lengths(folder: Path, name: str, shown) -> None:
     at its first write, after the expensive part."""
     if not name:
         return
-    twin = _twin(name)
+    twin = temporary_name(name)   # the longest name atomic_path gives it
     if len(os.fsencode(twin)) > NAME_MAX:
         raise OutputError(f"the file name {name[:40]}... is too long: with its temporary twin it exceeds "
                           f"{NAME_MAX} bytes ({shown})")
@@ -360,19 +302,13 @@ def _probe_dir(folder: Path, shown) -> None:
 
 
 def _blocker(folder: Path) -> str:
-    """What stops `folder` being made: the first component of its path that is a dangling
-    symlink or not a folder, in words."""
+    """The first component of `folder` that is a dangling symlink or a file, in words."""
     for f in reversed((folder, *folder.parents)):
         if f.is_symlink() and not f.exists():
             return f"{f} is a dangling symlink (to {os.readlink(f)}, which does not exist)"
         if f.exists() and not f.is_dir():
             return f"a path component is a file, not a folder: {f}"
     return "a path component is a file"
-
-
-def dangling(path) -> bool:
-    """Whether `path` is a symlink whose target does not exist."""
-    return os.path.islink(path) and not os.path.exists(path)
 
 
 def check_output_file(path) -> Path:
@@ -382,11 +318,9 @@ def check_output_file(path) -> Path:
     if not p.name or p.name in (".", ".."):
         raise OutputError(f"not a file name ({path})")
     if isinstance(path, str) and path.endswith(os.sep):   # Path() drops it: `dir/` would write a file `dir`
-        raise OutputError(f"ends with {os.sep!r}, so it names a folder, not a file: give a file name "
-                          f"(e.g. {path}NAME) ({path})")
-    if dangling(p):
-        raise OutputError(f"is a dangling symlink (to {os.readlink(p)}, which does not exist); remove it "
-                          f"or choose another name ({path})")
+        raise OutputError(f"ends with {os.sep!r}: a folder, not a file; give a file name (e.g. {path}NAME) ({path})")
+    if p.is_symlink() and not p.exists():
+        raise OutputError(f"is a dangling symlink (to {os.readlink(p)}); remove it or choose another name ({path})")
     if _long_component(p) is not None:
         raise OutputError(f"a file or folder name is longer than {NAME_MAX} bytes ({path})")
     _check_lengths(p.parent, p.name, path)

@@ -20,12 +20,14 @@ from __future__ import annotations
 
 import io
 import json
+import os
+import re
 from pathlib import Path
 
 import cv2
 import numpy as np
 
-from adapgrasp_lite.util import fileio
+from adapgrasp_lite.util import fileio, temporaries
 from adapgrasp_lite.core import grasp as G
 from adapgrasp_lite.sim import physics as sim
 from adapgrasp_lite.data.synth import scene as S
@@ -146,15 +148,29 @@ def _work(job):
     return gi
 
 
-def _clean_temporaries(root: Path) -> None:
-    """Remove temporary files an interrupted run left (atomic writes name them `.NNNN.*`)."""
+def _clean_temporaries(root: Path) -> list[str]:
+    """Remove the temporary files an interrupted run left in the split folders: only our atomic
+    writes' twins (`temporaries.is_temporary`) of the files this generator writes (`NNNN.<ext>`),
+    regular files only, and never through a symlinked split folder or file
+    (`temporaries.remove_stale_temporaries`); every other file, hidden or not, is left alone."""
+    ours = re.compile(r"\d{4,}\.(png|npy|json)").fullmatch
+    gone = []
     for split in SPLITS:
         for k in KINDS:
             d = root / f"{split}_{k}"
-            if d.is_dir():
-                for f in d.iterdir():
-                    if f.name.startswith("."):
-                        f.unlink()
+            gone += [f"{d.name}/{n}" for n in temporaries.remove_stale_temporaries(d, of=ours)]
+    return gone
+
+
+def _refuse_symlinked_splits(root: Path) -> None:
+    """ValueError for a split folder that is a symlink: writing or cleaning through it would
+    change another folder (a repair never follows a symlink)."""
+    for split in SPLITS:
+        for k in KINDS:
+            d = root / f"{split}_{k}"
+            if d.is_symlink():
+                raise ValueError(f"{d} is a symlink (to {os.readlink(d)}); data generate never writes or cleans "
+                                 f"through a symlink: replace it with a real folder, or choose another --out")
 
 
 LOCK_NAME = ".generate.lock"   # inside the output folder; not part of the dataset
@@ -214,7 +230,7 @@ def generate(out_dir, images: int = 3000, seed: int = 0, workers: int | None = N
     A second call on the same folder while one runs waits for it (the lock `.generate.lock`
     lives inside the folder and is removed at the end), then usually skips.
     """
-    from adapgrasp_lite.util import fileio
+    from adapgrasp_lite.util import fileio, temporaries
 
     check_request(images, seed, workers)
     root = Path(out_dir)
@@ -289,6 +305,7 @@ def _generate(root: Path, images: int, seed: int, workers, progress: bool, verif
     elif root.exists() and any(f.name != LOCK_NAME for f in root.iterdir()):
         raise ValueError(f"{root} is not empty and has no dataset.json; choose an empty or new folder")
     root.mkdir(parents=True, exist_ok=True)
+    _refuse_symlinked_splits(root)
     _clean_temporaries(root)
     fileio.write_json(meta_path, {"settings": want, "complete": False, "regenerating": stale})
     jobs = [(str(root), seed, gi, split, li) for gi, (split, li) in enumerate(plan(images))
