@@ -1,11 +1,12 @@
 """Every chapter notebook runs in the smoke profile, and each has a papermill parameters cell."""
 import ast
 import json
+from pathlib import Path
 
 import pytest
 
 from adapgrasp_lite.book import notebooks
-from conftest import ROOT
+from conftest import ROOT, in_ci
 
 NOTEBOOKS = sorted((ROOT / "notebooks").glob("*.ipynb"))
 
@@ -34,8 +35,26 @@ def test_parameters_cell_defines_profile(path):
     assert "remove-cell" in tags, f"{path.name}: the parameters cell must be tagged remove-cell (one profile line per page)"
 
 
+BUILT = ROOT / "build" / "notebooks"   # where scripts/book's notebooks stage writes, with its stamp
+
+
+@pytest.fixture(scope="module")
+def book_stage():
+    """Under CI, the stamp (`notebooks.fresh_run`) of the book stage that has just executed every
+    chapter of this commit; None outside CI or without such a run."""
+    return notebooks.fresh_run(BUILT) if in_ci() else None
+
+
+@pytest.mark.slow
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
-def test_notebook_runs_in_smoke_profile(path, tmp_path):
+def test_notebook_runs_in_smoke_profile(path, tmp_path, book_stage):
+    """The developer's loop for a chapter. Under CI, when the book stage has just run every chapter
+    of this commit (its stamp says so), running them again in the smoke profile adds no check
+    that stage has not made: the test skips, naming the stage."""
+    if book_stage is not None:
+        pytest.skip(f"CI: the book stage (bash scripts/book, `adapgrasp notebooks --profile {book_stage['profile']}`) "
+                    f"ran {path.stem} at {book_stage['git_commit'][:12]} in {book_stage['seconds'][path.stem]} s "
+                    f"(stamp {BUILT.relative_to(ROOT)}/timings.json)")
     out = notebooks.run_notebook(path, tmp_path / path.name, profile="smoke", timeout=600)
     cells = _cells(out)
     errors = [o for c in cells if c["cell_type"] == "code" for o in c.get("outputs", [])
@@ -68,6 +87,47 @@ def test_runner_reports_failing_cell(tmp_path):
     assert (tmp_path / "out" / "99_broken.failed.ipynb").exists()
     timings = json.loads((tmp_path / "out" / "timings.json").read_text())
     assert timings["completed"] == 1 and timings["requested"] == 2
+
+
+def test_fresh_run_is_a_complete_run_of_these_notebooks_at_this_clean_commit(tmp_path, monkeypatch):
+    """`fresh_run` (the stamp CI's smoke-notebook skip trusts) refuses every run that is not this
+    commit's complete run of the notebooks as they are now."""
+    import nbformat
+
+    src, out = tmp_path / "src", tmp_path / "out"
+    src.mkdir()
+    for name in ("01_a", "02_b"):
+        nbformat.write(nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell("x = 1")]), src / f"{name}.ipynb")
+    ran = lambda path, target, profile, timeout: (Path(target).parent.mkdir(parents=True, exist_ok=True),
+                                                  Path(target).write_text("{}"), Path(target))[-1]
+    monkeypatch.setattr(notebooks, "run_notebook", ran)   # the stamp, not papermill, is under test
+    commit = {"now": "c0ffee"}
+    monkeypatch.setattr(notebooks, "git_commit", lambda: commit["now"])
+    devnull = open("/dev/null", "w")
+    assert notebooks.fresh_run(out, folder=src) is None                       # nothing ran yet
+    notebooks.run_all("smoke", out=out, folder=src, stream=devnull)
+    stamp = notebooks.fresh_run(out, folder=src)
+    assert stamp["git_commit"] == "c0ffee" and set(stamp["seconds"]) == {"01_a", "02_b"}
+    commit["now"] = "beef"
+    assert notebooks.fresh_run(out, folder=src) is None                       # another commit
+    commit["now"] = "c0ffee-dirty"
+    notebooks.run_all("smoke", out=out, folder=src, stream=devnull)
+    assert notebooks.fresh_run(out, folder=src) is None                       # uncommitted changes
+    commit["now"] = "c0ffee"
+    notebooks.run_all("smoke", out=out, folder=src, only=["01"], stream=devnull)
+    assert notebooks.fresh_run(out, folder=src) is None                       # only one chapter ran
+    notebooks.run_all("smoke", out=out, folder=src, stream=devnull)
+    assert notebooks.fresh_run(out, folder=src) is not None
+    (out / "02_b.ipynb").unlink()
+    assert notebooks.fresh_run(out, folder=src) is None                       # an executed copy is gone
+    notebooks.run_all("smoke", out=out, folder=src, stream=devnull)
+    nbformat.write(nbformat.v4.new_notebook(cells=[nbformat.v4.new_code_cell("x = 2")]), src / "02_b.ipynb")
+    assert notebooks.fresh_run(out, folder=src) is None                       # a chapter changed since
+    notebooks.run_all("smoke", out=out, folder=src, stream=devnull)
+    nbformat.write(nbformat.v4.new_notebook(), src / "03_c.ipynb")
+    assert notebooks.fresh_run(out, folder=src) is None                       # a chapter was added
+    (out / "timings.json").write_text("{not json")
+    assert notebooks.fresh_run(out, folder=src) is None
 
 
 def test_runner_only_selects_and_rejects_unknown(tmp_path):

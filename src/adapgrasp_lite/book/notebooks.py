@@ -14,7 +14,9 @@ Conventions:
 - An executed copy appears under its final name only when the whole notebook ran; a failed run
   removes any earlier copy and leaves `<out>/NN_name.failed.ipynb` (with the error in its
   outputs) for inspection.
-- `<out>/timings.json` records the seconds each notebook took in the last run.
+- `<out>/timings.json` records the seconds each notebook took in the last run, the commit that
+  ran them and the SHA-256 of each source notebook: the stamp `fresh_run` reads, so that CI's test
+  stage can tell that the book stage has just executed every chapter of this commit.
 - What it writes carries our marker (`MARK`: `written_by` in timings.json, the notebook
   metadata of `util.markers.mark_notebook` in each copy), and `main` checks every output before
   the first chapter runs (`check_outputs`): never a source notebook, never inside the project's
@@ -33,6 +35,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from adapgrasp_lite.util import fileio
+from adapgrasp_lite.util.project import git_commit
 from adapgrasp_lite.core import profiles
 
 KERNEL = "python3"
@@ -177,6 +180,8 @@ def run_all(profile: str = "book", out="build/notebooks", only=None, folder=None
         raise NotebookError(f"no notebooks found in {folder or notebooks_dir()}")
     done: list[Outcome] = []
     start = time.time()
+    commit = git_commit()   # before the run: what a chapter writes is not the code that ran it
+    sources = {p.stem: fileio.sha256_file(p) for p in paths}
     try:
         for i, p in enumerate(paths, 1):
             print(f"[{i}/{len(paths)}] {p.stem} (profile {profile}) ...", file=stream, flush=True)
@@ -191,6 +196,8 @@ def run_all(profile: str = "book", out="build/notebooks", only=None, folder=None
             "total_s": round(time.time() - start, 1),
             "completed": len(done),
             "requested": len(paths),
+            "git_commit": commit,
+            "sources": sources,
         })
     print(f"notebooks: {len(done)} ran in {time.time() - start:.1f} s (profile {profile})", file=stream)
     for o in done:
@@ -213,6 +220,35 @@ def check_outputs(out, paths: list[Path], force: bool = False) -> None:
         guard.file("--out", out / p.name, mark=MARK, kind="ipynb")
         guard.file("--out", out / (p.stem + ".failed.ipynb"), mark=MARK, kind="ipynb")
     guard.file("--out", out / "timings.json", mark=MARK, kind="json")
+
+
+def fresh_run(out, folder=None) -> dict | None:
+    """The stamp `<out>/timings.json` of a `run_all` that executed every notebook of `folder`
+    (default `notebooks/`) as they are now, at this clean commit; None when there is no such run.
+
+    Fresh means: every requested notebook completed and its executed copy is in `out`; the
+    notebooks are exactly those `discover(folder)` finds, with the recorded SHA-256 each; and the
+    recorded commit is the current one, clean (`git_commit()` without "-dirty", not "unknown").
+    CI's test stage reads it to skip re-running the chapters the book stage has just run.
+    """
+    out = Path(out)
+    try:
+        stamp = json.loads((out / "timings.json").read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(stamp, dict) or not isinstance(stamp.get("sources"), dict):
+        return None
+    commit = git_commit()
+    if commit == "unknown" or commit.endswith("-dirty") or stamp.get("git_commit") != commit:
+        return None
+    paths = discover(folder)
+    if stamp.get("completed") != len(paths) or stamp.get("requested") != len(paths):
+        return None
+    if stamp["sources"] != {p.stem: fileio.sha256_file(p) for p in paths}:
+        return None
+    if not all((out / p.name).is_file() for p in paths):
+        return None
+    return stamp
 
 
 def main(args) -> int:
