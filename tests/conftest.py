@@ -22,3 +22,15 @@ def skip_or_fail(reason: str):
 @pytest.fixture(scope="session")
 def repo_root() -> Path:
     return ROOT
+
+
+@pytest.fixture(scope="session")
+def book_dataset() -> Path:
+    """The book profile's generated dataset (`data/generated/book/` under the project home), made
+    once per session when it is missing or stale (`artifacts.ensure_dataset`: about 45 s on two
+    idle cores; after `bash scripts/book`, or in CI after its book stage, it is reused at once).
+    Every test that needs the book's data asks for this fixture, so a fresh clone passes
+    `bash scripts/test` without building the book first."""
+    from adapgrasp_lite.training import artifacts
+
+    return artifacts.ensure_dataset("book", progress=False)

@@ -32,6 +32,7 @@ def test_every_benchmark_has_a_smoke_entry():
     assert files == sorted(SMOKE), f"benchmarks without a smoke entry: {sorted(set(files) - set(SMOKE))}"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("name", sorted(SMOKE))
 def test_benchmark_runs_at_smoke_scale(name, tmp_path):
     args = [a.format(tmp=tmp_path) for a in SMOKE[name]]

@@ -373,6 +373,7 @@ def _load_page(page, server, profile_dir):
     return p, url
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("page", PAGES)
 def test_page_reads_as_a_reader_sees_it(page, server, profile_dir):
     p, url = _load_page(page, server, profile_dir)
@@ -390,6 +391,7 @@ def test_page_reads_as_a_reader_sees_it(page, server, profile_dir):
     assert not problems, f"{page}:\n  " + "\n  ".join(problems)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("page", PAGES)
 def test_screenshot_is_a_non_blank_png(page, server, profile_dir):
     import cv2

@@ -160,15 +160,15 @@ def _regenerate(what, emulated: bool) -> dict:
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
-@pytest.fixture(scope="module")
-def both_cpus():
-    from adapgrasp_lite.training import artifacts
-
-    artifacts.ensure_dataset("book", progress=False)
+@pytest.fixture(scope="session")
+def both_cpus(book_dataset):
+    """One subprocess per kernel set for every test of the emulated CPU (about 70 s in all on
+    two idle cores, most of it Table II twice): computed once per session."""
     what = ("table2", "scene", "float32")
     return _regenerate(what, emulated=False), _regenerate(what, emulated=True)
 
 
+@pytest.mark.slow
 def test_the_emulated_cpu_runs_other_kernels(both_cpus):
     here, there = both_cpus
     assert here["kernels"]["aten_capability"] != there["kernels"]["aten_capability"] or \
@@ -190,12 +190,14 @@ def _numbers(obj):
     return obj
 
 
+@pytest.mark.slow
 def test_table2_is_the_same_on_the_emulated_cpu(both_cpus):
     here, there = both_cpus
     assert set(here["table2"]) == {"ggcnn", "grcnn", "tfgrasp", "adapgrasp"}
     assert _numbers(here["table2"]) == _numbers(there["table2"])
 
 
+@pytest.mark.slow
 def test_a_safety_scene_is_the_same_on_the_emulated_cpu(both_cpus):
     here, there = both_cpus
     assert _numbers(here["scene"]) == _numbers(there["scene"])

@@ -156,11 +156,13 @@ def test_prepare_train_trains_and_ships_then_verifies(shipped_home, capsys):
 BOOK_RUNS = artifacts.PROFILE_RUNS
 
 
-@pytest.fixture(scope="module")
-def book_data():
-    return artifacts.ensure_dataset("book", progress=False)
+@pytest.fixture
+def book_data(book_dataset):
+    """The book's dataset (conftest's session fixture: generated once when missing)."""
+    return book_dataset
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model,tag,opts", BOOK_RUNS, ids=[m + t for m, t, _ in BOOK_RUNS])
 def test_book_run_matches_the_code(model, tag, opts, book_data):
     path = artifacts.verify_shipped(model, "book", tag, **opts)
@@ -180,6 +182,7 @@ def _run_record(model, tag):
     return json.loads((artifacts.run_dir(model, "book", tag) / "run.json").read_text())
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model,tag,opts", BOOK_RUNS, ids=[m + t for m, t, _ in BOOK_RUNS])
 def test_book_run_float64_replay_repeats_on_any_cpu(model, tag, opts, book_data):
     """The proof that holds on every CPU: the first steps replayed in float64 give the recorded
@@ -203,6 +206,7 @@ def test_book_run_float64_replay_is_the_float32_run(model, tag, opts):
     assert rec["kernels"]["cpu"] == rec["machine"]["cpu"]
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("model,tag,opts", BOOK_RUNS, ids=[m + t for m, t, _ in BOOK_RUNS])
 def test_book_run_first_steps_retrain_to_the_recorded_losses(model, tag, opts, book_data, tmp_path):
     """The exact float32 proof, on a machine with the kernels the run was trained with."""

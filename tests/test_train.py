@@ -309,6 +309,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_ddp_two_gloo_processes(tiny, tmp_path):
     script = tmp_path / "ddp_train.py"
     script.write_text(_ddp_script(tiny, tmp_path / "run", tmp_path))
@@ -363,6 +364,7 @@ def _tiny_adapgrasp_config(tmp_path) -> Path:
     return p
 
 
+@pytest.mark.slow
 def test_adapgrasp_smoke_train_evaluate_and_no_dn(tiny, tmp_path):
     cfg = _tiny_adapgrasp_config(tmp_path)
     ck = train.train("adapgrasp", tiny, tmp_path / "run", config=str(cfg), epochs=2, progress=False)
@@ -380,6 +382,7 @@ def test_adapgrasp_smoke_train_evaluate_and_no_dn(tiny, tmp_path):
     assert "loss_dn" not in train.read_log(tmp_path / "nodn")[0] or train.read_log(tmp_path / "nodn")[0]["loss_dn"] == 0
 
 
+@pytest.mark.slow
 def test_torchrun_cli_trains_adapgrasp_with_two_processes(tiny, tmp_path):
     cfg = _tiny_adapgrasp_config(tmp_path)
     env = {**os.environ, "OMP_NUM_THREADS": "1"}
