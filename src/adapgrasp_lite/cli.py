@@ -98,13 +98,13 @@ def build_parser() -> argparse.ArgumentParser:
     pp.add_argument("--jobs", type=int, default=2, help="training processes (one torch thread each)")
     pp.add_argument("--train", action="store_true", help="train the runs a shipped profile (book) lacks, "
                     "then slim them for committing; without it a shipped profile's checkpoints are only verified")
-    pp.add_argument("--only", nargs="*", default=None, help="run names (adapgrasp, adapgrasp_nodn, "
+    pp.add_argument("--only", nargs="+", default=None, help="run names (adapgrasp, adapgrasp_nodn, "
                     "adapgrasp-nofgwgaw, ggcnn, grcnn, tfgrasp)")
     pp.set_defaults(func=_call("training.artifacts:prepare_main"))
     nb = sub.add_parser("notebooks", help="execute every notebook with papermill into a build folder")
     nb.add_argument("--profile", default="book")
     nb.add_argument("--out", default="build/notebooks")
-    nb.add_argument("--only", nargs="*", default=None, help="notebook name stems to run")
+    nb.add_argument("--only", nargs="+", default=None, help="notebook name stems to run")
     nb.add_argument("--force", action="store_true", help="replace files in --out that notebooks did not write")
     nb.set_defaults(func=_call("book.notebooks:main"))
     rp = sub.add_parser("report", help="the reproduction report: every paper number beside ours and a verdict "

@@ -41,6 +41,7 @@ from adapgrasp_lite.core import profiles
 KERNEL = "python3"
 MARK = "adapgrasp-lite notebooks"   # outputs.marker("notebooks")
 DEFAULT_TIMEOUT = 3600  # seconds per cell
+LOCK_NAME = ".notebooks.lock"   # held in --out while a run writes there (its temporaries are its own)
 
 
 class NotebookError(RuntimeError):
@@ -148,7 +149,11 @@ def run_notebook(path, out, profile: str = "book", timeout: int | None = DEFAULT
             papermill.execute_notebook(
                 str(path), str(tmp), parameters={"profile": profile}, kernel_name=KERNEL, language="python",
                 cwd=str(path.parent), execution_timeout=timeout, progress_bar=False, log_output=False,
+                **kernel_options(),
             )
+        except KeyboardInterrupt as stop:   # SIGINT, or the cli's Terminated for SIGTERM
+            _drop_interrupted(stop)
+            raise stop from None
         except Exception as exc:  # papermill's own errors and kernel start-up failures alike
             if Path(tmp).exists() and Path(tmp).stat().st_size > 0:
                 try:
@@ -164,6 +169,66 @@ def run_notebook(path, out, profile: str = "book", timeout: int | None = DEFAULT
         executed = markers.mark_notebook(merge_parameters(json.loads(Path(tmp).read_text())), MARK)
         Path(tmp).write_text(json.dumps(executed, indent=1, ensure_ascii=False) + "\n")
     return out
+
+
+def _drop_interrupted(stop: BaseException) -> None:
+    """Free what the interrupted notebook client left (its frames hold a coroutine that will
+    never run) now, so that Python's "coroutine ... was never awaited" RuntimeWarning for it is
+    not printed after the command's own line; only that warning is ignored, only here."""
+    import gc
+    import warnings
+
+    stop.__traceback__, stop.__context__ = None, None
+    with warnings.catch_warnings():
+        warnings.filterwarnings("ignore", message="coroutine .* was never awaited", category=RuntimeWarning)
+        gc.collect()
+
+
+def kernel_options() -> dict:
+    """How the chapters' kernel runs (papermill passes these to nbclient's NotebookClient):
+
+    - over IPC (Unix sockets in a private temporary folder, `_ipc_manager_class`), not TCP: no
+      other user of the machine can connect to it, and ipykernel no longer opens every run with
+      its "running over TCP without encryption ... susceptible to eavesdropping" warning;
+    - `shutdown_kernel="immediate"`: the kernel is killed once its notebook is done, or when the
+      run is stopped (SIGTERM, SIGINT). A graceful shutdown sent mid-cell made the kernel close its
+      sockets under the running cell and print a 20-line ZMQError traceback; a kernel whose
+      outputs have all been received has nothing left to save."""
+    return {"kernel_manager_class": _ipc_manager_class(), "shutdown_kernel": "immediate"}
+
+
+_IPC_CLASS = []
+
+
+def _ipc_manager_class():
+    """`kernel_options`' kernel manager class (built on first use: jupyter_client is imported only
+    when a notebook runs)."""
+    if _IPC_CLASS:
+        return _IPC_CLASS[0]
+    from jupyter_client.manager import AsyncKernelManager
+
+    class _IPC(AsyncKernelManager):
+        """An AsyncKernelManager whose kernel listens on Unix sockets in a private folder."""
+
+        def __init__(self, **kwargs):
+            import tempfile
+
+            self._ipc_dir = tempfile.mkdtemp(prefix="adapgrasp-kernel-")   # mode 0700
+            kwargs.setdefault("transport", "ipc")
+            kwargs.setdefault("ip", os.path.join(self._ipc_dir, "k"))
+            super().__init__(**kwargs)
+
+        async def _async_cleanup_resources(self, restart: bool = False) -> None:
+            await super()._async_cleanup_resources(restart=restart)
+            if not restart:
+                import shutil
+
+                shutil.rmtree(self._ipc_dir, ignore_errors=True)
+
+        cleanup_resources = _async_cleanup_resources
+
+    _IPC_CLASS.append(_IPC)
+    return _IPC
 
 
 def run_all(profile: str = "book", out="build/notebooks", only=None, folder=None,
@@ -254,11 +319,15 @@ def fresh_run(out, folder=None) -> dict | None:
 def main(args) -> int:
     """`adapgrasp notebooks`: 0 when every notebook ran, 1 (and one line on stderr) otherwise.
     Every output is checked first (`check_outputs`)."""
-    from adapgrasp_lite.util import errors
+    from adapgrasp_lite.util import errors, temporaries
 
     try:
         check_outputs(args.out, discover(None, args.only), force=getattr(args, "force", False))
-        run_all(profile=args.profile, out=args.out, only=args.only)
-    except (NotebookError, ValueError) as exc:
+        busy = f"{args.out} is being written by another notebooks run (lock {Path(args.out) / LOCK_NAME}); wait for it"
+        with fileio.folder_lock(Path(args.out) / LOCK_NAME, wait=False, busy_message=busy):
+            # what a run killed with SIGKILL left: the temporary twin of the copy it was writing
+            temporaries.remove_stale_temporaries(args.out, of=lambda n: n.endswith(".ipynb") or n == "timings.json")
+            run_all(profile=args.profile, out=args.out, only=args.only)
+    except (NotebookError, ValueError, fileio.LockedError) as exc:
         return errors.fail("notebooks", exc)
     return 0

@@ -37,10 +37,12 @@ class InvalidDataset(ValueError):
                          f"see `adapgrasp data check {root}`)" if len(self.problems) > 1 else self.problems[0])
 
 
-def require_valid(root, splits) -> None:
+def require_valid(root, splits, need_grasps: str | None = None) -> dict:
     """The check `train` and `evaluate` run before their work: `data check`'s scan of the splits
     they read (each present one; "train" must be there), with the manifest's sizes and SHA-256 of
-    their image and label files. InvalidDataset with the first problem otherwise."""
+    their image and label files. InvalidDataset with the first problem otherwise, or when the split
+    `need_grasps` holds no grasp (nothing to train on). Returns the counts of `_scan`, with
+    "splits": {split: {"images", "grasps"}}."""
     root = Path(root)
     splits = [s for s in splits if s == "train" or (root / f"{s}_img").is_dir() or (root / f"{s}_label").is_dir()]
     if "train" in splits and not (root / "train_label").is_dir() and not (root / "train_img").is_dir():
@@ -50,9 +52,14 @@ def require_valid(root, splits) -> None:
     first = meta_problems(root, hashes=False, folders=folders)   # a stat per file: incomplete, missing
     if first:                                                    # files, the command that repairs them
         raise InvalidDataset(root, first)
-    problems = _scan(root, splits=splits, kinds=("img", "label"))[0]
+    problems, counts = _scan(root, splits=splits, kinds=("img", "label"))
     if problems:
         raise InvalidDataset(root, problems)
+    if need_grasps is not None and not counts["splits"].get(need_grasps, {}).get("grasps"):
+        n = counts["splits"].get(need_grasps, {}).get("images", 0)
+        raise InvalidDataset(root, [f"{root / (need_grasps + '_label')}: its {n} label file(s) hold no grasp; "
+                                    f"there is nothing to train on (label some grasps, or choose another --data)"])
+    return counts
 
 
 def scan_dataset(root) -> list[str]:
@@ -73,7 +80,7 @@ def _scan(root, splits=None, kinds=None) -> tuple[list[str], dict]:
     "label"): those of the scanned splits only)."""
     root = Path(root)
     problems: list[str] = []
-    counts = {"images": 0, "objects": 0, "grasps": 0}
+    counts = {"images": 0, "objects": 0, "grasps": 0, "splits": {}}
     if not root.is_dir():
         return [f"{root}: no such directory"], counts
     sizes: dict[Path, tuple] = {}
@@ -146,6 +153,9 @@ def _scan(root, splits=None, kinds=None) -> tuple[list[str], dict]:
         counts["images"] += 1
         counts["objects"] += n_obj
         counts["grasps"] += len(g)
+        per = counts["splits"].setdefault(lp.parent.name[:-len("_label")], {"images": 0, "grasps": 0})
+        per["images"] += 1
+        per["grasps"] += len(g)
     return problems, counts
 
 

@@ -99,6 +99,13 @@ def model_suffix(model) -> str:
     return f"-{slug}-{digest}"
 
 
+# `--trials` is bounded through the time it implies: trials x FASTEST_TRIAL_S per worker (a trial
+# steps the physics of a whole grasp, well over 10 ms) is a lower bound, refused above MAX_SIM_S;
+# 10**12 trials would otherwise start building a list of 10**12 trial specifications.
+FASTEST_TRIAL_S = 0.01
+MAX_SIM_S = 30 * 86400
+
+
 def main(args) -> int:
     """`adapgrasp sim NAME ...`: look NAME up in EXPERIMENTS and call its `module:function(args)`."""
     name = args.experiment
@@ -110,6 +117,14 @@ def main(args) -> int:
         return errors.fail("sim", str(e), 2)
     if getattr(args, "trials", None) is not None and args.trials < 1:
         return errors.fail("sim", f"--trials must be >= 1, got {args.trials}", 2)
+    if getattr(args, "trials", None) is not None:
+        est = args.trials * FASTEST_TRIAL_S / max(1, int(getattr(args, "workers", 1) or 1))
+        if est > MAX_SIM_S:
+            years = est / (365.25 * 86400)
+            shown = f"{years:.3g} years" if years >= 1 else f"{est / 86400:.0f} days"
+            return errors.fail("sim", f"--trials {args.trials} would take at least {shown} ({FASTEST_TRIAL_S:g} s a "
+                                      f"trial per worker, faster than any trial here runs); the cap is "
+                                      f"{MAX_SIM_S // 86400} days", 2)
     if getattr(args, "workers", 2) is not None:
         from adapgrasp_lite.util import workers
 

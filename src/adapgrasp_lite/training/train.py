@@ -39,6 +39,9 @@ from adapgrasp_lite.models.checkpoint import (
     CHECKPOINT_FORMAT,
     CHECKPOINT_VERSION,
     CheckpointError,
+    check_budget,
+    check_resume_state,
+    damaged_resume_state,
     detector_from_checkpoint,
     load_checkpoint,
     save_checkpoint,
@@ -171,12 +174,54 @@ def _to_device(targets, device):
 # Distributed helpers
 # --------------------------------------------------------------------------------------------
 
+# How long a process waits for the others of WORLD_SIZE to join (seconds; torch's own default is
+# 30 min, and a rank started alone waited 765 s deaf to SIGTERM before it was killed).
+DIST_TIMEOUT_ENV, DIST_TIMEOUT_S = "ADAPGRASP_DIST_TIMEOUT_S", 60
+
+
+class RendezvousError(RuntimeError):
+    """The processes of a distributed run did not all join within the timeout."""
+
+
+def _init_process_group(backend: str, world: int) -> None:
+    """torch.distributed.init_process_group, bounded by ADAPGRASP_DIST_TIMEOUT_S (default 60 s).
+    The wait runs in a helper thread while the main thread polls it, so SIGTERM and SIGINT end it
+    at once (torch's C++ wait never returns to Python, where signal handlers run)."""
+    import datetime
+    import threading
+
+    timeout_s = errors.env_int(DIST_TIMEOUT_ENV, DIST_TIMEOUT_S)
+    if timeout_s < 1:
+        raise errors.UsageError(f"the environment variable {DIST_TIMEOUT_ENV} must be >= 1 (seconds), got {timeout_s}")
+    box = {}
+
+    def rendezvous():
+        try:
+            torch.distributed.init_process_group(backend=backend, timeout=datetime.timedelta(seconds=timeout_s))
+        except BaseException as e:   # reported by the main thread
+            box["error"] = e
+
+    t = threading.Thread(target=rendezvous, name="rendezvous", daemon=True)
+    t.start()
+    deadline = time.monotonic() + timeout_s + 10
+    while t.is_alive() and time.monotonic() < deadline:
+        t.join(0.2)
+    if t.is_alive() or "error" in box:
+        import os
+
+        where = f"{os.environ.get('MASTER_ADDR', '?')}:{os.environ.get('MASTER_PORT', '?')}"
+        why = errors.one_line(box["error"])[:160] if "error" in box else "no answer"
+        raise RendezvousError(f"the {world} processes of WORLD_SIZE={world} did not all join at {where} within "
+                              f"{timeout_s} s ({why}); start every rank (torchrun --nproc-per-node {world} ...), or "
+                              f"unset WORLD_SIZE for one process; {DIST_TIMEOUT_ENV} sets the wait")
+
+
 def _dist_setup():
     """(rank, world, device); initialises torch.distributed under torchrun (WORLD_SIZE > 1)."""
     world = errors.env_int("WORLD_SIZE", 1)
     if world > 1 and not torch.distributed.is_initialized():
         backend = "nccl" if torch.cuda.is_available() else "gloo"
-        torch.distributed.init_process_group(backend=backend)
+        _init_process_group(backend, world)
     rank = torch.distributed.get_rank() if world > 1 else 0
     if torch.cuda.is_available():
         local = errors.env_int("LOCAL_RANK", 0)
@@ -242,6 +287,7 @@ def run_settings(model: str, data, config="cpu", profile: str = "book", epochs: 
     if epochs < 1:
         raise ValueError(f"epochs must be >= 1, got {epochs}")
     preset, cfg = resolve_config(model, config)
+    check_budget(model, cfg, f"--config {config}" if not isinstance(config, dict) else "the config")
     cfg = with_dn(model, cfg, dn)
     sched = schedule_for(model, preset, cfg)
 
@@ -312,6 +358,37 @@ def foreign_files(out: Path, settings: dict, ck: dict | None) -> list[str]:
     return bad
 
 
+# `--epochs` is bounded through the time it implies: epochs x train images at FASTEST_IMAGES_PER_S
+# (faster than any model here trains on any machine: the CPU model runs ~11 images/s, GG-CNN-M a few
+# hundred) is a lower bound of the run's time, refused above MAX_TRAIN_S.
+FASTEST_IMAGES_PER_S = 2000.0
+MAX_TRAIN_S = 30 * 86400
+
+
+def _check_duration(epochs: int, images: int) -> None:
+    """UsageError (--epochs) when `epochs` over `images` train images would take more than
+    MAX_TRAIN_S even at FASTEST_IMAGES_PER_S."""
+    est = epochs * max(images, 1) / FASTEST_IMAGES_PER_S
+    if est > MAX_TRAIN_S:
+        years = est / (365.25 * 86400)
+        shown = f"{years:.3g} years" if years >= 1 else f"{est / 86400:.0f} days"
+        raise errors.UsageError(f"--epochs {epochs}: {epochs} epochs of {images} train image(s) would take at least "
+                                f"{shown} (at {FASTEST_IMAGES_PER_S:g} images/s, faster than any model here trains); "
+                                f"the cap is {MAX_TRAIN_S // 86400} days")
+
+
+def _check_run_names(out: Path, epochs: int) -> None:
+    """CheckpointError before any work when a name train writes in `out` (checkpoint.pt, log.jsonl,
+    checkpoint_epochNN.pt) is taken by a folder or another non-file: the write would fail only
+    after the first epoch."""
+    for name in ("checkpoint.pt", "log.jsonl", *(f"checkpoint_epoch{e:02d}.pt" for e in snapshot_epochs(epochs))):
+        p = out / name
+        if (p.exists() or p.is_symlink()) and not fileio.is_regular(p):
+            what = "a folder" if p.is_dir() else "not a regular file"
+            raise CheckpointError(f"{p} is {what}, and train writes a file of that name there; move it away "
+                                  f"or choose another --out")
+
+
 def _has_split(data, split: str) -> bool:
     return (Path(data) / f"{split}_img").is_dir() and (Path(data) / f"{split}_label").is_dir()
 
@@ -362,17 +439,20 @@ def train(model: str = "adapgrasp", data=None, out=None, config="cpu", profile: 
     from adapgrasp_lite.util import outputs
 
     if max_steps is None:   # data check's scan of train and val, manifest hashes included
-        scan.require_valid(data, ("train", "val"))
+        counts = scan.require_valid(data, ("train", "val"), need_grasps="train")
     else:                   # a replay reads the first batches only
         dataset_json.require_complete(data)
     settings = run_settings(model, data, config=config, profile=profile, epochs=epochs, seed=seed, dn=dn,
                             fgw_gaw=fgw_gaw, world=errors.env_int("WORLD_SIZE", 1))
+    if max_steps is None:
+        _check_duration(settings["epochs"], counts["splits"].get("train", {}).get("images", 0))
     kw = dict(resume=resume, progress=progress, eval_every=eval_every, max_steps=max_steps, force=force,
               replace_other=replace_other, dtype=REPLAY_DTYPES[replay_dtype])
     if max_steps is not None or errors.env_int("RANK", 0) != 0:
         return _train(model, data, out, settings, **kw)
     outputs.Guard("train", inputs={"--data": data}).folder(
         "--out", out, longest_name=f"checkpoint_epoch{settings['epochs']:02d}.pt")
+    _check_run_names(out, settings["epochs"])
     busy = (f"{out} is being written by another training (lock {out / LOCK_NAME} is held); "
             f"wait for it to end or choose another --out")
     with fileio.folder_lock(out / LOCK_NAME, wait=False, busy_message=busy):
@@ -444,13 +524,17 @@ def _train(model, data: Path, out: Path, settings: dict, resume, progress, eval_
     else:
         detector = build_detector(model, cfg)
     if ck is not None:
+        check_resume_state(ck, final)
         detector = detector_from_checkpoint(ck, final)
     detector.to(device, dtype)
     opt = torch.optim.AdamW(_param_groups(detector, sched), lr=sched.lr, weight_decay=sched.weight_decay)
     if ck is not None:
-        opt.load_state_dict(ck["optimizer"])
-        start_epoch, history = int(ck["epoch"]), list(ck.get("history", []))
-        _set_rng_state(ck["rng"])
+        try:
+            opt.load_state_dict(ck["optimizer"])
+            start_epoch, history = int(ck["epoch"]), list(ck.get("history", []))
+            _set_rng_state(ck["rng"])
+        except (KeyError, IndexError, ValueError, TypeError, RuntimeError, AttributeError) as e:
+            raise damaged_resume_state(final, e) from None
 
     input_size = tuple(cfg.get("input_size", detector.config["input_size"]))
     base = _dataset(data, "train", input_size, hflip=True, seed=seed)

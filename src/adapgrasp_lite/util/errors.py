@@ -56,11 +56,14 @@ def _short(v, limit: int = 40) -> str:
     return r if len(r) <= limit else r[:limit - 3] + "..."
 
 
+LEADING_FIELDS = ("model", "model_name")
+
+
 def diff_fields(a: dict, b: dict, prefix: str = "") -> list[str]:
     """The fields in which two settings differ, each `field.path: old != new` with short values
     (nested dicts are compared field by field, so a mismatch names its field, not whole dicts)."""
-    out = []
-    for k in sorted(set(a) | set(b), key=str):
+    out = []   # the model's name first: a ggcnn run against an adapgrasp one is that, not "53 more fields"
+    for k in sorted(set(a) | set(b), key=lambda k: (k not in LEADING_FIELDS, str(k))):
         x, y = a.get(k), b.get(k)
         if x == y:
             continue
