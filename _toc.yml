@@ -1,11 +1,11 @@
 # Table of contents, in reading order. Engineers add their own chapter entries
-# (notebooks/NN_name) in number order, above `book/references`, which stays last.
+# (notebooks/NN_name) in number order, above `book/references`, which stays last. The
+# reproduction report comes after chapter 11: it uses the terms the chapters define.
 # Paths are relative to the book root; notebooks/ entries are the executed copies
 # that `scripts/book` stages from build/notebooks/.
 format: jb-book
 root: book/intro
 chapters:
-  - file: notebooks/12_reproduction_report
   - file: book/how_to_run
   - file: notebooks/01_grasp_representation
   - file: notebooks/02_judging_a_grasp
@@ -18,4 +18,5 @@ chapters:
   - file: notebooks/09_pixels_to_grasp
   - file: notebooks/10_fragile_objects
   - file: notebooks/11_safety_in_clutter
+  - file: notebooks/12_reproduction_report
   - file: book/references
