@@ -125,6 +125,8 @@ def checked_config(model: str, config: dict, source: str = "the config") -> dict
         listed = f"{', '.join(repr(k) for k in unknown[:6])}{f' and {len(unknown) - 6} more' if len(unknown) > 6 else ''}"
         if unknown == ["lr_backbone"]:
             what = f"{source}: the recipe key 'lr_backbone' is not used by {model} (it has no backbone parameters)"
+        elif others:
+            what = f"{source} is a config of {others[0]}, not of {model} ({len(unknown)} key(s) {model} does not have: {listed})"
         else:
             what = f"{source}: unknown key(s) {listed} for {model}"
         raise ValueError(f"{what}; allowed keys: {', '.join(allowed)}")
