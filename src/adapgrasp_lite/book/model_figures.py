@@ -270,3 +270,59 @@ def failure_figure(images, kept, gts, per_image, ids):
         a.set_title(f"{name}: {r['n_correct']} of {r['n_kept']} kept correct, {len(g)} ground truth")
     fig.tight_layout()
     return fig
+
+
+def architecture_diagram(cfg: dict, title: str = ""):
+    """AdapGraspNet's stages as boxes and arrows, every label read from the model's config.
+
+    Args:
+        cfg: `ModelConfig.to_dict()` (input_size, backbone, backbone_widths, feature_strides,
+            hidden_dim, nheads, enc_layers, dec_layers, dim_feedforward, attention, n_points,
+            num_queries, num_classes, use_dn, dn_number).
+        title: the figure's title (the preset's name, say).
+    Returns:
+        the Figure, 6.8 in wide: image -> backbone -> tokens -> encoder on the first row, query
+        filter -> decoder -> heads on the second, and the grasp noise queries joining the decoder
+        in training (dashed) where `use_dn` is on.
+    """
+    import math
+
+    import matplotlib.pyplot as plt
+    from matplotlib.patches import FancyBboxPatch
+
+    h, w = cfg["input_size"]
+    strides = list(cfg["feature_strides"])
+    tokens = sum(math.ceil(h / s) * math.ceil(w / s) for s in strides)
+    att = cfg["attention"] + (f", {cfg['n_points']} pts" if cfg["attention"] == "deformable" else "")
+    slash = lambda values: "/".join(str(v) for v in values)
+    boxes = {  # name: (x, y, text); x, y the box centre in axes units
+        "image": (0.11, 0.78, f"image\n{h} x {w}"),
+        "backbone": (0.37, 0.78, f"backbone\n{cfg['backbone']}\nwidths {slash(cfg['backbone_widths'])}"),
+        "tokens": (0.63, 0.78, f"tokens + positions\nstrides {slash(strides)}\nS = {tokens}, C = {cfg['hidden_dim']}"),
+        "encoder": (0.89, 0.78, f"encoder\n{cfg['enc_layers']} layers\n{att}"),
+        "filter": (0.89, 0.30, f"query filter\nthe top {cfg['num_queries']}\nof S proposals"),
+        "decoder": (0.56, 0.30, f"decoder\n{cfg['dec_layers']} layers, each\nrefines the grasp"),
+        "heads": (0.23, 0.30, f"heads\n{cfg['num_classes']} class logits\n+ 7 grasp values"),
+    }
+    fig, ax = plt.subplots(figsize=(6.8, 3.4))
+    ax.set(xlim=(0, 1), ylim=(0, 1))
+    ax.axis("off")
+    for x, y, text in boxes.values():
+        ax.add_patch(FancyBboxPatch((x - 0.1, y - 0.12), 0.2, 0.24, boxstyle="round,pad=0.005",
+                                    facecolor="#e8f0fb", edgecolor="#30507a"))
+        ax.text(x, y, text, ha="center", va="center", fontsize=9)
+    chain = ["image", "backbone", "tokens", "encoder", "filter", "decoder", "heads"]
+    for a, b in zip(chain, chain[1:]):
+        (xa, ya, _), (xb, yb, _) = boxes[a], boxes[b]
+        start = (xa + 0.1, ya) if ya == yb and xb > xa else (xa - 0.1, ya) if ya == yb else (xa, ya - 0.12)
+        end = (xb - 0.1, yb) if ya == yb and xb > xa else (xb + 0.1, yb) if ya == yb else (xb, yb + 0.12)
+        ax.annotate("", end, start, arrowprops=dict(arrowstyle="->", color="#30507a"))
+    ax.annotate("", (0.56 + 0.06, 0.42), (0.89 - 0.06, 0.66), arrowprops=dict(arrowstyle="->", color="#30507a"))
+    ax.text(0.70, 0.55, "memory", fontsize=9, ha="center", color="#30507a")
+    if cfg.get("use_dn"):
+        ax.text(0.56, 0.04, f"grasp noise queries ({cfg['dn_number']} slots, training only)",
+                ha="center", va="center", fontsize=9, bbox=dict(boxstyle="round", fc="white", ec="#b0401a", ls="--"))
+        ax.annotate("", (0.56, 0.18), (0.56, 0.08), arrowprops=dict(arrowstyle="->", color="#b0401a", ls="--"))
+    fig.suptitle(title or "AdapGraspNet", fontsize=10)
+    fig.tight_layout()
+    return fig
