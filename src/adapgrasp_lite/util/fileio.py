@@ -319,11 +319,11 @@ def check_output_file(path) -> Path:
         raise OutputError(f"not a file name ({path})")
     if isinstance(path, str) and path.endswith(os.sep):   # Path() drops it: `dir/` would write a file `dir`
         raise OutputError(f"ends with {os.sep!r}: a folder, not a file; give a file name (e.g. {path}NAME) ({path})")
-    if p.is_symlink() and not p.exists():
-        raise OutputError(f"is a dangling symlink (to {os.readlink(p)}); remove it or choose another name ({path})")
     if _long_component(p) is not None:
         raise OutputError(f"a file or folder name is longer than {NAME_MAX} bytes ({path})")
     _check_lengths(p.parent, p.name, path)
+    if p.is_symlink() and not p.exists():
+        raise OutputError(f"is a dangling symlink (to {os.readlink(p)}); remove it or choose another name ({path})")
     if p.is_dir():
         raise OutputError(f"is a folder, expected a file name ({path})")
     if p.exists() and not is_regular(p):
