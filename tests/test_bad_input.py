@@ -70,6 +70,7 @@ def run(tiny, cfg, tmp_path):
 
 # ---- 1. crashes: names that are not UTF-8, FIFOs ---------------------------------------------
 
+@pytest.mark.slow  # over 5 s on 2 cores
 def test_non_utf8_names_and_fifos_are_clean_lines_not_crashes_or_hangs(tiny, run, tmp_path):
     bad = tmp_path / "bad"
     shutil.copytree(tiny, bad)
@@ -102,6 +103,7 @@ def test_non_utf8_names_and_fifos_are_clean_lines_not_crashes_or_hangs(tiny, run
     assert eval_fifo["rc"] == 1 and "not a regular file" in eval_fifo["stderr"]
 
 
+@pytest.mark.slow  # over 5 s on 2 cores
 def test_predict_takes_a_non_utf8_image_path_from_the_real_command_line(run, tiny, tmp_path):
     weird = os.fsencode(str(tmp_path)) + b"/\xff.png"
     shutil.copy(tiny / "test_img" / "0000.png", weird)
@@ -388,6 +390,7 @@ def _corruptions(label: bytes, image: bytes, rng: random.Random):
     return out
 
 
+@pytest.mark.slow  # over 5 s on 2 cores
 def test_random_corruptions_give_one_line_or_success(tiny, run, cfg, tmp_path):
     rng = random.Random(12)
     label_path, image_path = "test_label/0000.json", "test_img/0000.png"

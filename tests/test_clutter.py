@@ -161,6 +161,7 @@ def test_depth_prioritization_picks_the_topmost_candidate():
     assert np.all(np.diff(np.floor(dec.depths / 0.01)) >= 0)
 
 
+@pytest.mark.slow  # over 5 s on 2 cores
 def test_table1_smoke_writes_provenance(tmp_path, monkeypatch):
     monkeypatch.setenv("ADAPGRASP_HOME", str(tmp_path))
     t = clutter.run_table1("smoke", {"blob": blob_detector()}, progress=False)
@@ -173,6 +174,7 @@ def test_table1_smoke_writes_provenance(tmp_path, monkeypatch):
     assert "GC-R" in (tmp_path / "results" / "smoke" / "safety_table1.md").read_text()
 
 
+@pytest.mark.slow  # over 5 s on 2 cores
 def test_table2_smoke_gate_stops_whenever_a_marker_is_seen(tmp_path, monkeypatch):
     monkeypatch.setenv("ADAPGRASP_HOME", str(tmp_path))
     t = clutter.run_table2("smoke", {"blob": blob_detector()}, progress=False)

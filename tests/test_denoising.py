@@ -96,6 +96,7 @@ def tiny_config(**kw):
                               dim_feedforward=64, backbone_widths=(8, 8, 16, 16), **kw)
 
 
+@pytest.mark.slow  # over 5 s on 2 cores
 @pytest.mark.parametrize("attention", ["dense", "deformable"])
 def test_perturbing_a_dn_query_leaks_nowhere(attention):
     torch.manual_seed(0)
@@ -131,6 +132,7 @@ def test_perturbing_a_dn_query_leaks_nowhere(attention):
     assert (last_a["logits"][:, 1:s] - last_b["logits"][:, 1:s]).abs().max() > 1e-4
 
 
+@pytest.mark.slow  # over 5 s on 2 cores
 def test_dn_disabled_at_inference_and_by_flag():
     torch.manual_seed(0)
     t = targets([2])

@@ -135,6 +135,7 @@ def test_paper_preset_forward_backward_small_batch():
     assert m.backbone.num_channels == [512, 1024, 2048, 2048]
 
 
+@pytest.mark.slow  # over 5 s on 2 cores
 def test_overfit_one_image():
     torch.manual_seed(0)
     cfg = ModelConfig.preset("cpu", input_size=(96, 128), num_queries=20, dn_number=20)

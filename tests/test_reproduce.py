@@ -70,6 +70,7 @@ def test_results_of_profiles_never_overwrite_each_other(home):
         reproduce.results_dir("huge")
 
 
+@pytest.mark.slow  # over 5 s on 2 cores
 def test_all_tables_two_seeds_then_rerun_only_evaluates(home):
     res = reproduce.run("all", "smoke", seeds=2, progress=False)
     assert set(res) == {"table1", "table2", "table3"}
