@@ -2,6 +2,7 @@
 import os
 from pathlib import Path
 
+import adapgrasp_lite  # noqa: F401  first: it holds numpy to the kernels of every CPU (util.cpu_dispatch)
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]

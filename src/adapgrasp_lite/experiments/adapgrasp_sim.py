@@ -33,7 +33,7 @@ import numpy as np
 
 from adapgrasp_lite.training import artifacts, results
 from adapgrasp_lite.core import intervals, profiles
-from adapgrasp_lite.util import errors
+from adapgrasp_lite.util import cpu_dispatch, errors
 from adapgrasp_lite.policy.execution import DEFAULT_THRESHOLD, RELATIVE, TOP_K, force_threshold
 from adapgrasp_lite.experiments.adapgrasp_trials import (ORACLE, TrialSpec, count_outcomes, make_scene,
                                                     oracle_prediction, run_trials)
@@ -391,6 +391,7 @@ def run_named(name: str, profile: str, model: str | None = None, trials: int | N
     """
     if name not in ("table4", "table5", "fig5", "fig6"):
         raise ValueError(f"unknown AdapGrasp experiment {name!r}; choose table4, table5, fig5 or fig6")
+    cpu_dispatch.require_portable(f"adapgrasp sim {name}")
     t0 = time.time()
     prof = profiles.get(profile)
     n = default_trials(name, profile) if trials is None else int(trials)

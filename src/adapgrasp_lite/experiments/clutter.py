@@ -29,6 +29,7 @@ from adapgrasp_lite.experiments.marker_sweep import marker_robustness
 from adapgrasp_lite.experiments.clutter_world import (HAND_SEED, MARKER_DICT, SCENE_SEED, ClutterWorld, GripperConfig, HandPose,
                                               SimFrame, WorldConfig, execute_grasp)
 from adapgrasp_lite.core import intervals, mechanics, profiles
+from adapgrasp_lite.util import cpu_dispatch
 from adapgrasp_lite.experiments import adapgrasp_trials
 
 # --- trials ------------------------------------------------------------------------------------------
@@ -407,6 +408,7 @@ def run_table1(profile: str, checkpoints: dict | None = None, scenes: int | None
     """Table I with provenance, written to results/<profile>/safety_table1<suffix>.json (+ .md).
     checkpoints: {name: detector spec} (None: the profile's trained detectors and the reference);
     `suffix` names the model of a run with other detectors (`experiments.model_suffix`)."""
+    cpu_dispatch.require_portable("adapgrasp sim safety-table1")
     started = time.time()
     cmd = _command("table1", profile, checkpoints, scenes, command)
     checkpoints = profile_detectors(profile) if checkpoints is None else checkpoints
@@ -419,6 +421,7 @@ def run_table2(profile: str, checkpoints: dict | None = None, scenarios: int | N
                progress: bool = True, command: str | None = None, suffix: str = "") -> dict:
     """Table II and the marker-robustness sweep with provenance: results/<profile>/safety_table2<suffix>.json
     (+ .md); `suffix` as in `run_table1`."""
+    cpu_dispatch.require_portable("adapgrasp sim safety-table2")
     started = time.time()
     cmd = _command("table2", profile, checkpoints, scenarios, command)
     checkpoints = profile_detectors(profile) if checkpoints is None else checkpoints

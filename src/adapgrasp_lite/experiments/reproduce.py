@@ -32,6 +32,7 @@ from adapgrasp_lite.training import artifacts, results
 from adapgrasp_lite.core import intervals, profiles
 from adapgrasp_lite.models import registry
 from adapgrasp_lite.data import formats
+from adapgrasp_lite.util import cpu_dispatch
 
 TABLES = ("table1", "table2", "table3")
 # The rows of the paper's Tables I and II, in its order (the baselines first).
@@ -354,6 +355,7 @@ def run(tables=TABLES, profile: str = "book", seeds: int = 1, progress: bool = T
         raise ValueError(f"unknown table {bad[0]!r}; choose one of {', '.join(TABLES)} or all")
     if int(seeds) < 1:
         raise ValueError(f"--seeds must be >= 1, got {seeds}")
+    cpu_dispatch.require_portable("adapgrasp reproduce")
     seed_list = list(range(int(seeds)))
     out = {}
     if "table1" in tables or "table2" in tables:

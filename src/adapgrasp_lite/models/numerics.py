@@ -34,10 +34,11 @@ the tests that regenerate results under a second kernel set.
 from __future__ import annotations
 
 import os
-import platform
 import weakref
 
 import torch
+
+from adapgrasp_lite.util import cpu_dispatch
 
 OUTPUT_DTYPE = torch.float32
 COMPUTE_DTYPE = torch.float64
@@ -106,28 +107,10 @@ _ONEDNN_ISAS = (
 )
 
 
-def _cpuinfo() -> tuple[str, set]:
-    """(model name, flags) from /proc/cpuinfo; platform.processor() (or "unknown") and no flags
-    where it has none (the one place the project reads the CPU's name)."""
-    try:
-        text = open("/proc/cpuinfo").read()
-    except OSError:
-        text = ""
-    name, flags = None, set()
-    for line in text.splitlines():
-        key, _, value = line.partition(":")
-        key = key.strip()
-        if key == "model name" and name is None:
-            name = value.strip()
-        elif key == "flags" and not flags:
-            flags = set(value.split())
-    return name or platform.processor() or "unknown", flags
-
-
 def onednn_isa() -> str:
     """The ISA oneDNN dispatches to: the most capable one the CPU's flags allow, capped by
     ONEDNN_MAX_CPU_ISA (or its older name DNNL_MAX_CPU_ISA) when set."""
-    _, flags = _cpuinfo()
+    _, flags = cpu_dispatch.cpuinfo()
     names = [n for n, _ in _ONEDNN_ISAS]
     best = next((n for n, need in _ONEDNN_ISAS if set(need) <= flags), "SSE41")
     cap = (os.environ.get("ONEDNN_MAX_CPU_ISA") or os.environ.get("DNNL_MAX_CPU_ISA") or "").upper()
@@ -140,24 +123,17 @@ def kernel_fingerprint() -> dict:
     """What decides the bits of a float32 training step on this machine: CPU model, ATen's CPU
     capability, oneDNN's ISA, MKL's instruction cap and the torch version. Two machines with equal
     fingerprints train the same float32 weights from the same seed."""
-    name, _ = _cpuinfo()
+    name, _ = cpu_dispatch.cpuinfo()
     return {"cpu": name, "aten_capability": torch.backends.cpu.get_cpu_capability(), "onednn_isa": onednn_isa(),
             "mkl_instructions": os.environ.get("MKL_ENABLE_INSTRUCTIONS", "auto"), "torch": torch.__version__}
 
 
 def emulated_kernels() -> dict:
     """Environment variables under which this machine computes with another CPU's kernels: plain
-    ATen code, oneDNN at SSE4.1, MKL at SSE4.2 and numpy without its x86-64-v3/v4 kernels (only
-    the groups this CPU has can be disabled). Set them in a fresh process: they are read at start."""
-    env = {"ATEN_CPU_CAPABILITY": "default", "ONEDNN_MAX_CPU_ISA": "SSE41", "MKL_ENABLE_INSTRUCTIONS": "SSE4_2"}
-    try:
-        from numpy._core._multiarray_umath import __cpu_features__ as features
-    except ImportError:  # numpy < 2
-        features = {}
-    groups = [g for g in ("X86_V3", "X86_V4") if features.get(g)]
-    if groups:
-        env["NPY_DISABLE_CPU_FEATURES"] = " ".join(groups)
-    return env
+    ATen code, oneDNN at SSE4.1, MKL at SSE4.2 and numpy without its x86-64-v3/v4 kernels (a group
+    this CPU lacks is ignored by numpy). Set them in a fresh process: they are read at start."""
+    return {"ATEN_CPU_CAPABILITY": "default", "ONEDNN_MAX_CPU_ISA": "SSE41", "MKL_ENABLE_INSTRUCTIONS": "SSE4_2",
+            "NPY_DISABLE_CPU_FEATURES": "X86_V3 " + cpu_dispatch.PORTABLE_NUMPY}
 
 
 # --------------------------------------------------------------------------------------------
