@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from adapgrasp_lite.core import metrics
+from adapgrasp_lite.core import grasp, metrics
 
 D = np.radians
 
@@ -63,7 +63,7 @@ def scene():
     preds = [
         pred([G(105, 100, fgw=27, gaw=0.875),   # p1 0.9: IoU 700/900 with g1, same level: correct, |dFGW| 3, rel 0.1
               G(300, 200, fgw=22, gaw=0.625),   # p2 0.8: on g2 but two levels away: GAW mismatch
-              G(300, 200, fgw=16, gaw=0.5),     # p3 0.7: on g2, |0.5 - 0.375| = 0.125 allowed: correct, 4, rel 0.2
+              G(300, 200, fgw=16, gaw=0.45),    # p3 0.7: on g2, 0.45 nearest to 0.375: correct, 4, rel 0.2
               G(500, 400),                      # p4 0.6: nothing there
               G(100, 100, fgw=10, gaw=0.875)],  # p5 0.3: correct on g1 (|dFGW| 20) but below 0.5
              [0.9, 0.8, 0.7, 0.6, 0.3]),
@@ -114,11 +114,32 @@ def test_fw_pairs_with_highest_iou_among_same_level():
 
 def test_gaw_level_mismatch_is_not_gp_correct():
     gts = [arr(G(100, 100, gaw=0.375))]
-    # Within 0.125 (plus round-off) of 0.375 is correct; the neighbouring levels are 0.25 away.
-    for gaw, ok in [(0.375, 1), (0.25, 1), (0.5, 1), (0.5 + 1e-12, 1), (0.5001, 0), (0.2499, 0),
-                    (0.125, 0), (0.625, 0), (0.875, 0)]:
+    # Nearer to 0.375 than to its neighbours 0.125 and 0.625 is correct; the midpoints 0.25 and 0.5
+    # (and what lies within round-off of them) are no level's, so they fail.
+    for gaw, ok in [(0.375, 1), (0.2501, 1), (0.4999, 1), (0.25, 0), (0.5, 0), (0.5 - 1e-12, 0), (0.5001, 0),
+                    (0.2499, 0), (0.125, 0), (0.625, 0), (0.875, 0)]:
         r = metrics.evaluate([pred([G(100, 100, gaw=gaw)], [1.0])], gts)
         assert r["n_correct"] == ok, gaw
+
+
+def test_a_gaw_hedged_midway_between_two_levels_passes_against_neither():
+    """The hole of the <= rule: a GAW of 0.5 was 'the same level' as both 0.375 and 0.625."""
+    for level in (0.375, 0.625):
+        r = metrics.evaluate([pred([G(100, 100, gaw=0.5)], [1.0])], [arr(G(100, 100, gaw=level))])
+        assert r["n_correct"] == 0, level
+    # the nearest-level rule, against gaw_to_rank as the oracle away from the midpoints
+    p = np.linspace(-0.2, 1.2, 1401)
+    for level in grasp.GAW_LEVELS:
+        got = metrics.same_gaw_level(p, level)
+        away = np.abs(((p - 0.25) / 0.25) - np.round((p - 0.25) / 0.25)) > 1e-6  # not a midpoint
+        assert np.array_equal(got[away], (grasp.gaw_to_rank(p) == grasp.gaw_to_rank(level))[away])
+        assert not got[~away & (p > 0.125) & (p < 0.875)].any()
+
+
+def test_beyond_the_extreme_levels_the_nearest_level_is_the_extreme_one():
+    for gaw, level, ok in [(0.0, 0.125, 1), (-0.3, 0.125, 1), (1.0, 0.875, 1), (1.4, 0.875, 1), (0.0, 0.375, 0)]:
+        r = metrics.evaluate([pred([G(100, 100, gaw=gaw)], [1.0])], [arr(G(100, 100, gaw=level))])
+        assert r["n_correct"] == ok, (gaw, level)
 
 
 def test_missing_gaw_in_ground_truth_waives_the_level_condition():

@@ -8,7 +8,11 @@ The official AdapGrasp code ships no evaluation; these definitions are ours (DES
 - top-1 accuracy (Cornell style): the share of images whose highest-scoring prediction is
   correct against some ground-truth grasp (no score threshold);
 - GP, grasp precision: the share of kept predictions (score >= threshold) that are correct
-  against some ground truth g with |GAW_pred - GAW_g| <= 0.125 (the same affordance level);
+  against some ground truth g whose GAW level is the prediction's nearest level: strictly less
+  than half a level (0.125) apart, or beyond g when g is the lowest or highest level. (DESIGN.md
+  writes |GAW_pred - GAW_g| <= 0.125; with <= a prediction midway between two levels passes
+  against both, and hedging every GAW to the nearest midpoint raised the long run's GP at 50 %
+  recall from 0.43 to 0.55 without any training. Strict, a midpoint passes against neither.)
   grasp recall: the share of ground-truth grasps that such a correct kept prediction covers;
 - FW-MAE / FW-MRE: over the GP-correct predictions, each paired with the ground truth of
   highest IoU among those it is GP-correct against, mean |FGW_pred - FGW_g| (pixels) and mean
@@ -38,8 +42,23 @@ from adapgrasp_lite.core import geometry, grasp
 
 IOU_THRESHOLD = 0.25
 ANGLE_THRESHOLD = np.radians(30.0)
-GAW_TOLERANCE = 0.125
-_GAW_EPS = 1e-9  # levels are 0.25 apart; absorbs round-off in |0.375 - 0.25| style differences
+GAW_TOLERANCE = 0.125  # half the spacing of the four levels: a prediction must be strictly nearer
+_GAW_EPS = 1e-9  # a prediction within this of a midpoint counts as the midpoint (round-off), which fails
+
+
+def same_gaw_level(gaw_pred, gaw_gt) -> np.ndarray:
+    """GP's GAW condition, broadcast: the prediction's nearest level is the ground truth's.
+
+    True where |pred - gt| < 0.125 (by more than round-off), where pred lies beyond gt and gt is
+    the lowest or highest of `grasp.GAW_LEVELS` (nothing nearer on that side), and where gt is nan
+    (no affordance label: the condition is waived). A nan prediction never passes a labelled gt.
+    """
+    p, g = np.asarray(gaw_pred, dtype=np.float64), np.asarray(gaw_gt, dtype=np.float64)
+    lo, hi = grasp.GAW_LEVELS[0], grasp.GAW_LEVELS[-1]
+    with np.errstate(invalid="ignore"):
+        near = np.abs(p - g) < GAW_TOLERANCE - _GAW_EPS
+        beyond = ((g <= lo + _GAW_EPS) & (p <= g)) | ((g >= hi - _GAW_EPS) & (p >= g))
+    return near | beyond | np.isnan(g)
 
 
 def rectangle_correct(pred, gt) -> np.ndarray:
@@ -104,8 +123,7 @@ def _match_image(pg: np.ndarray, gg: np.ndarray):
     iou = _prediction_iou(pg, gg)
     dang = grasp.angle_diff(pg[:, grasp.THETA][:, None], gg[:, grasp.THETA][None, :])
     gaw_p, gaw_g = pg[:, grasp.GAW][:, None], gg[:, grasp.GAW][None, :]
-    same_level = (np.abs(gaw_p - gaw_g) <= GAW_TOLERANCE + _GAW_EPS) | np.isnan(gaw_g)
-    ok = (iou > IOU_THRESHOLD) & (dang < ANGLE_THRESHOLD) & same_level
+    ok = (iou > IOU_THRESHOLD) & (dang < ANGLE_THRESHOLD) & same_gaw_level(gaw_p, gaw_g)
     correct = ok.any(axis=1)
     best = np.where(correct, np.argmax(np.where(ok, iou, -1.0), axis=1), -1)
     return correct, best, ok
