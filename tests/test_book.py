@@ -85,6 +85,9 @@ def test_results_write_makes_paths_relative_and_hashes_checkpoints(project):
     assert data["models"]["with"] == "runs/book/m/checkpoint.pt"
     assert data["models"]["other"] == "/elsewhere/x.pt"  # outside the project: left as it is
     assert data["provenance"]["checkpoints"] == {"runs/book/m/checkpoint.pt": hashlib.sha256(b"weights").hexdigest()}
+    from adapgrasp_lite.sim import fingerprint
+
+    assert data["provenance"]["fingerprint"] == fingerprint.fingerprint()  # the machine that made it
     assert out.with_suffix(".md").read_text().startswith("| a |")
     assert payload["models"]["with"] == str(ck)  # the caller's dict is not changed
 

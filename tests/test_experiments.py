@@ -109,6 +109,9 @@ def test_table4_command_writes_results_with_provenance(tmp_path, monkeypatch, ca
     out = json.loads((tmp_path / "results" / "smoke" / "table4-oracle.json").read_text())
     assert out["rows"]["single"]["trials"] == 2 and out["rows"]["multi"]["trials"] == 2
     assert out["provenance"]["profile"] == "smoke" and "adapgrasp sim table4" in out["provenance"]["command"]
+    from adapgrasp_lite.sim import fingerprint
+
+    assert out["provenance"]["fingerprint"] == fingerprint.fingerprint()
     assert all(len(t["categories"]) >= 2 for t in out["trials"] if t["label"] == "multi")
     assert set(c for t in out["trials"] for c in t["categories"]) <= set(C.UNSEEN_IDS)
     md = (tmp_path / "results" / "smoke" / "table4-oracle.md").read_text()

@@ -7,6 +7,9 @@ whichever experiment made it:
   root (`runs/book/adapgrasp/checkpoint.pt`), so no folder of the machine that built it shows;
 - `provenance["checkpoints"]` maps each checkpoint file the payload names (a string ending in
   `.pt` that is a file) to its SHA-256, so a number can be cited against the exact weights;
+- `provenance["fingerprint"]` is the physics fingerprint of the machine that made the file
+  (`sim.fingerprint`: hashes of a canonical PyBullet run, frame and numpy probe), so that a rerun
+  elsewhere knows whether to expect the same bits (`tests/test_results.py`);
 - the JSON and its Markdown rendering are written atomically (`fileio`).
 """
 from __future__ import annotations
@@ -92,7 +95,8 @@ def write(json_path, payload: dict, markdown: str) -> Path:
 
     Args:
         json_path: the `.json` file to write; the Markdown goes to the same name with `.md`.
-        payload: a JSON-serialisable dict; its "provenance" block (if any) gains "checkpoints".
+        payload: a JSON-serialisable dict; its "provenance" block (if any) gains "checkpoints" and
+            "fingerprint" (this machine's `sim.fingerprint.fingerprint()`).
         markdown: the human-readable rendering.
     Returns:
         `json_path` as a Path.
@@ -100,7 +104,10 @@ def write(json_path, payload: dict, markdown: str) -> Path:
     json_path = Path(json_path)
     data = portable(payload)
     if isinstance(data.get("provenance"), dict):
+        from adapgrasp_lite.sim import fingerprint
+
         data["provenance"]["checkpoints"] = checkpoint_digests(data)
+        data["provenance"]["fingerprint"] = fingerprint.fingerprint()
     fileio.write_json(json_path, data)
     fileio.write_text(json_path.with_suffix(".md"), markdown)
     return json_path
