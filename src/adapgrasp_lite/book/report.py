@@ -431,17 +431,23 @@ def _claims(R: dict, src: dict) -> list[dict]:
 # The report
 # ----------------------------------------------------------------------------------------------
 def _source(r: dict) -> dict:
-    """What the report records of one results file: its command, commit, date and checkpoints."""
+    """What the report records of one results file: its command, commit, date, checkpoints and the
+    physics fingerprint of the machine that made it (`sim.fingerprint`; None in older files)."""
     prov = r.get("provenance", {})
     return {"command": prov.get("command"), "git_commit": prov.get("git_commit"), "date": prov.get("date"),
-            "checkpoints": prov.get("checkpoints", {})}
+            "checkpoints": prov.get("checkpoints", {}), "fingerprint": prov.get("fingerprint")}
 
 
 def build(profile: str) -> dict:
     """The report of `profile` from its results files: {"numbers", "claims", "sources", "profile"}."""
     paths = _sources(profile)
-    R = _load(paths)
-    src = {k: artifacts.project_relative(p) for k, p in paths.items()}
+    return build_from(_load(paths), {k: artifacts.project_relative(p) for k, p in paths.items()}, profile)
+
+
+def build_from(R: dict, src: dict, profile: str) -> dict:
+    """The report of parsed results `R` ({results name as in `_sources`: dict}, any subset) whose
+    files are named `src` ({every results name: project-relative path}); `build` reads them from
+    disk, `book.citing` passes a committed or regenerated file alone."""
     numbers = []
     for t, label in (("table1", "AdapGrasp Table I"), ("table2", "AdapGrasp Table II"), ("table3", "AdapGrasp Table III")):
         if t in R:
@@ -460,7 +466,7 @@ def build(profile: str) -> dict:
     claims = _named(" or ".join(src[k] for k in sorted(R)) or "results", _claims, R, src)
     sources = {src[k]: _named(src[k], _source, r) for k, r in sorted(R.items())}
     return {"profile": profile, "numbers": numbers, "claims": claims, "sources": sources,
-            "missing": sorted(src[k] for k in paths if k not in R)}
+            "missing": sorted(src[k] for k in src if k not in R)}
 
 
 # ----------------------------------------------------------------------------------------------
