@@ -291,3 +291,56 @@ def top_k_quality(predictions, ground_truths) -> dict:
     err = np.concatenate(err) if err else np.zeros(0)
     return {"rect_correct": _ratio(n_rect, n), "gaw_given_rect": _ratio(n_gp, n_rect), "gp_correct": _ratio(n_gp, n),
             "fw_mae": float(err.mean()) if len(err) else float("nan"), "n": n}
+
+
+def image_counts(predictions, ground_truths, thresholds) -> dict:
+    """Per-image counts behind a `pr_curve` at `thresholds`, for a bootstrap over images.
+
+    Returns dict(thresholds (T,), kept (N, T), correct (N, T), covered (N, T), n_gt (N,)) as int
+    arrays: for image i and threshold t_j, how many predictions have score >= t_j, how many of
+    those are GP-correct, and how many of its ground truths a GP-correct prediction of score >= t_j
+    covers. Summed over the images they are `pr_curve`'s numerators and denominators:
+    precision = sum correct / sum kept, recall = sum covered / sum n_gt.
+    """
+    preds, gts = _check(predictions, ground_truths)
+    t = np.asarray(thresholds, dtype=np.float64).reshape(-1)
+    n = len(preds)
+    kept, correct, covered = (np.zeros((n, len(t)), np.int64) for _ in range(3))
+    n_gt = np.zeros(n, np.int64)
+    for i, ((pg, ps), gg) in enumerate(zip(preds, gts)):
+        c, _, ok = _match_image(pg, gg)
+        cover = np.where(ok, ps[:, None], -np.inf).max(axis=0) if len(pg) else np.full(len(gg), -np.inf)
+        kept[i], correct[i], covered[i] = _count_at_least(ps, t), _count_at_least(ps[c], t), _count_at_least(cover, t)
+        n_gt[i] = len(gg)
+    return {"thresholds": t, "kept": kept, "correct": correct, "covered": covered, "n_gt": n_gt}
+
+
+def encode_image_counts(counts: dict) -> dict:
+    """`image_counts` as compact JSON: per image, each count as its histogram over the thresholds,
+    [[j, c], ...] = c items whose highest threshold passed is t_j (zero bins left out)."""
+    def hist(row):
+        h = row - np.append(row[1:], 0)
+        return [[int(j), int(h[j])] for j in np.flatnonzero(h)]
+
+    return {"thresholds": [float(x) for x in counts["thresholds"]], "n_gt": [int(x) for x in counts["n_gt"]],
+            **{k: [hist(r) for r in counts[k]] for k in ("kept", "correct", "covered")}}
+
+
+def decode_image_counts(doc: dict) -> dict:
+    """The inverse of `encode_image_counts` (a ValueError names a malformed field)."""
+    t = np.asarray(doc["thresholds"], dtype=np.float64)
+    n_gt = np.asarray(doc["n_gt"], dtype=np.int64)
+    out = {"thresholds": t, "n_gt": n_gt}
+    for k in ("kept", "correct", "covered"):
+        rows = doc[k]
+        if len(rows) != len(n_gt):
+            raise ValueError(f"per-image counts: {len(rows)} rows of {k!r} for {len(n_gt)} images")
+        h = np.zeros((len(n_gt), len(t)), np.int64)
+        for i, pairs in enumerate(rows):
+            for j, c in pairs:
+                if not 0 <= int(j) < len(t) or int(c) < 0:
+                    raise ValueError(f"per-image counts: {k!r} of image {i} has bin {j} count {c} "
+                                     f"(need 0 <= bin < {len(t)}, count >= 0)")
+                h[i, int(j)] += int(c)
+        out[k] = np.cumsum(h[:, ::-1], axis=1)[:, ::-1]
+    return out

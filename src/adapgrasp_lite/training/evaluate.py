@@ -101,13 +101,14 @@ def check_finite(pred: dict, where: str) -> dict:
 
 
 def evaluate(detector, data=None, split: str = "test", threshold: float = 0.5, batch_size: int = 8,
-             dataset=None, pr_curve: bool = True) -> dict:
+             dataset=None, pr_curve: bool = True, per_image: bool = False) -> dict:
     """GP, recall, FW-MAE, FW-MRE and top-1 of `detector` on a split (`metrics.evaluate`).
 
     Returns the metrics dict of `metrics.evaluate` at `threshold` (gp, recall, fw_mre, top1 as
     fractions, fw_mae in original pixels, None where a ratio has nothing to count) plus `images`, `split`,
     `threshold`, `inference_images_per_s` and, with `pr_curve`, `pr_curve` (lists of thresholds,
-    precision, recall from `metrics.pr_curve`).
+    precision, recall from `metrics.pr_curve`) and, with `per_image`, `per_image`: each image's
+    counts at the thresholds of that curve (`metrics.encode_image_counts`), for a bootstrap over images.
     """
     from adapgrasp_lite.core import metrics
 
@@ -120,6 +121,8 @@ def evaluate(detector, data=None, split: str = "test", threshold: float = 0.5, b
     if pr_curve:
         pr = metrics.pr_curve(preds, gts, thresholds=PR_THRESHOLDS)
         res["pr_curve"] = {k: [_plain(x) for x in np.asarray(v).tolist()] for k, v in dict(pr).items()}
+    if per_image:
+        res["per_image"] = metrics.encode_image_counts(metrics.image_counts(preds, gts, PR_THRESHOLDS))
     return {k: _plain(v) for k, v in res.items()}
 
 
