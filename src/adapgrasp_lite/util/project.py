@@ -227,6 +227,27 @@ def index_differs_from_head(root, gitdir: Path) -> bool:
     return r.returncode == 1
 
 
+def committed_text(rel: str, root=None) -> str | None:
+    """The text of file `rel` (project-relative, POSIX) as git HEAD of the package's checkout holds
+    it, or None (no checkout, not tracked, not ours to trust, git missing). Runs `git cat-file blob`
+    hardened as `index_differs_from_head` (no fsmonitor, hooks or filters; owner checked): reading
+    a blob in Python would mean parsing pack files."""
+    root = Path(root) if root is not None else package_root()
+    if root is None or not _REF.fullmatch(rel) or ".." in rel.split("/") or rel.startswith("/"):
+        return None
+    dirs = _git_dirs(root)
+    if dirs is None or not (_owned_by_me(dirs[0]) and _owned_by_me(root)):
+        return None
+    cmd = ["git", "-c", "core.fsmonitor=", "-c", "core.hooksPath=/dev/null", "--no-optional-locks",
+           "cat-file", "blob", f"HEAD:{rel}"]
+    env = {**os.environ, "GIT_DIR": str(dirs[0]), "GIT_WORK_TREE": str(root), "GIT_CONFIG_NOSYSTEM": "1"}
+    try:
+        r = subprocess.run(cmd, cwd=root, capture_output=True, env=env, timeout=30)
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return r.stdout.decode("utf-8", errors="replace") if r.returncode == 0 else None
+
+
 def git_commit(root=None) -> str:
     """The commit of the code that runs: `head_commit` of the package's checkout (`root`,
     default `package_root()`), with "-dirty" when tracked files outside BUILD_OUTPUTS differ

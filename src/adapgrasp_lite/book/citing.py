@@ -1,0 +1,256 @@
+"""What a reader cites: the committed `results/<profile>/` files, and how a rebuild here compares.
+
+A results file is cited by the commit and the physics fingerprint (`sim.fingerprint`) in its
+provenance. A rebuild compares what it regenerated with the committed file (git HEAD) by
+`compare(rel, new, committed)`:
+
+- on the committed file's fingerprint the two must be equal (floats to 1e-9 relative, provenance
+  and timings left out: `differences`); any difference means the committed results are stale;
+- on another fingerprint (or where the committed file has none: "unknown"), values may move by
+  the physics' last bits, amplified. What a citation needs is judged on the numbers and claims the
+  reproduction report reads from the file (`report.build_from`):
+  * each cited number that moved differs from the committed one by less than the 95 % interval of
+    the difference: Newcombe's hybrid score interval (`core.intervals.rate_difference`) for a
+    rate k of n, the same square-and-add construction (MOVER) of the two intervals for another
+    number with an interval (a mean error); a number without an interval is counted, not judged;
+  * no claim's verdict flips between supported and contradicted;
+  * every cited number of the committed file is still there;
+  and the line that says so: "regenerated here: N values moved, all within their intervals"
+  (N counts every value of the file that differs, per-trial details included).
+
+`cite(rel, new)` returns what the book shows: the committed file where the rebuild matches it
+(exactly, or within the intervals on another fingerprint), this build's file where it is not
+committed or stale on the same fingerprint, and raises `CitationError` (one line) where the rebuild
+moves beyond the intervals on another fingerprint.
+"""
+from __future__ import annotations
+
+import json
+import math
+import re
+
+from adapgrasp_lite.core import intervals as ci
+from adapgrasp_lite.core.intervals import CONTRADICTED, SUPPORTED
+from adapgrasp_lite.sim import fingerprint as fp
+from adapgrasp_lite.util import project
+
+# keys whose values differ between machines or runs and say nothing about the results
+IGNORED_KEYS = {"provenance", "wall_s", "stage_s", "path", "checkpoint", "date", "git_commit", "wall_time_s",
+                "fingerprint"}
+EXACT, WITHIN, BEYOND, STALE, NEW = "exact", "within", "beyond", "stale", "not committed"
+
+
+class CitationError(ValueError):
+    """A rebuild on another fingerprint moved a cited number beyond its interval, flipped a verdict
+    or lost a number: the committed results cannot be cited for this code."""
+
+
+# ----------------------------------------------------------------------------------------------
+# Exact comparison
+# ----------------------------------------------------------------------------------------------
+def _project_relative(s: str) -> str:
+    """'/any/clone/runs/book/x.pt' -> 'runs/book/x.pt' (the clone's folder differs between machines)."""
+    m = re.match(r"^/.*?/((?:runs|data|results)/.*)$", s)
+    return m.group(1) if m else s
+
+
+def differences(a, b, path: str = "") -> list[str]:
+    """Paths where `a` (regenerated) and `b` (committed) differ, IGNORED_KEYS left out; floats
+    equal to 1e-9 relative (the last bits of a JSON round trip), NaN equal to NaN."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        out = []
+        for k in sorted(set(a) | set(b)):
+            if k in IGNORED_KEYS:
+                continue
+            if k not in a or k not in b:
+                out.append(f"{path}.{k}: only in {'new' if k in a else 'committed'}")
+            else:
+                out += differences(a[k], b[k], f"{path}.{k}")
+        return out
+    if isinstance(a, list) and isinstance(b, list):
+        if len(a) != len(b):
+            return [f"{path}: {len(a)} entries != {len(b)}"]
+        return [d for i, (x, y) in enumerate(zip(a, b)) for d in differences(x, y, f"{path}[{i}]")]
+    if isinstance(a, float) and isinstance(b, (int, float)) or isinstance(b, float) and isinstance(a, (int, float)):
+        if (math.isnan(a) and math.isnan(b)) or math.isclose(a, b, rel_tol=1e-9, abs_tol=1e-12):
+            return []
+        return [f"{path}: {a!r} != {b!r}"]
+    if isinstance(a, str) and isinstance(b, str):
+        a, b = _project_relative(a), _project_relative(b)
+    return [] if a == b else [f"{path}: {a!r} != {b!r}"]
+
+
+# ----------------------------------------------------------------------------------------------
+# Fingerprints and the committed files
+# ----------------------------------------------------------------------------------------------
+def file_fingerprint(data) -> dict | None:
+    """The physics fingerprint a results file records (`provenance.fingerprint`); for the report,
+    which simulates nothing, the one fingerprint all its sources share; None: unknown or mixed."""
+    if not isinstance(data, dict):
+        return None
+    f = (data.get("provenance") or {}).get("fingerprint")
+    if isinstance(f, dict):
+        return f
+    sources = data.get("sources")
+    if isinstance(sources, dict) and sources:
+        prints = [s.get("fingerprint") if isinstance(s, dict) else None for s in sources.values()]
+        if all(isinstance(p, dict) for p in prints) and all(fp.same(p, prints[0]) for p in prints):
+            return prints[0]
+    return None
+
+
+def committed(rel: str, root=None) -> dict | None:
+    """The results file `rel` (e.g. "results/book/table4.json") as git HEAD holds it, or None."""
+    text = project.committed_text(rel, root)
+    if text is None:
+        return None
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError:
+        return None
+    return data if isinstance(data, dict) else None
+
+
+# ----------------------------------------------------------------------------------------------
+# Statistical comparison
+# ----------------------------------------------------------------------------------------------
+def report_of(rel: str, data: dict, profile: str = "book") -> dict | None:
+    """The reproduction report of the one results file `rel` (its numbers, and the claims it
+    decides), or None for a file the report does not read. A control (`-oracle`) is read as its table."""
+    from adapgrasp_lite.book import report
+
+    key = rel.rsplit("/", 1)[-1].removesuffix(".json").removesuffix("-oracle")
+    src = {k: project.project_relative(p) for k, p in report._sources(profile).items()}
+    if key not in src:
+        return None
+    src[key] = rel
+    r = report.build_from({key: data}, src, profile)
+    r["claims"] = [c for c in r["claims"] if c["results_file"] == rel]
+    return r
+
+
+def _cited(rel: str, data: dict, profile: str) -> tuple[dict, dict]:
+    """({number id: report row}, {claim id: verdict}) the report reads from the one file `rel`."""
+    if rel.endswith("/report.json") or rel == "report.json":
+        r = data
+    else:
+        r = report_of(rel, data, profile) or {}
+    return ({n["id"]: n for n in r.get("numbers", [])}, {c["id"]: c["verdict"] for c in r.get("claims", [])})
+
+
+def _rate_counts(row: dict) -> tuple[int, int] | None:
+    """(k, n) of a report row that is a rate k / n with its Wilson interval, else None."""
+    n, v = row.get("n_counted"), row.get("ours")
+    if not isinstance(n, int) or n <= 0 or v is None or row.get("ours_lo") is None:
+        return None
+    k = round(v * n / 100.0)
+    if abs(100.0 * k / n - v) > 1e-9 or not 0 <= k <= n:
+        return None
+    lo, hi = ci.wilson(k, n)
+    return (k, n) if abs(lo - row["ours_lo"]) < 1e-6 and abs(hi - row["ours_hi"]) < 1e-6 else None
+
+
+def move_interval(new: dict, old: dict) -> dict:
+    """{"value", "lo", "hi"}: new minus old of one cited number with the 95 % interval of that
+    difference (Newcombe for two rates, MOVER from the two intervals otherwise); NaN bounds where
+    either has no interval."""
+    a, b = _rate_counts(new), _rate_counts(old)
+    if a is not None and b is not None:
+        return ci.rate_difference(a[0], a[1], b[0], b[1])
+    v1, v2 = new.get("ours"), old.get("ours")
+    d = math.nan if v1 is None or v2 is None else v1 - v2
+    bounds = (new.get("ours_lo"), new.get("ours_hi"), old.get("ours_lo"), old.get("ours_hi"))
+    if math.isnan(d) or any(x is None or not math.isfinite(x) for x in bounds):
+        return {"value": d, "lo": math.nan, "hi": math.nan}
+    l1, u1, l2, u2 = bounds
+    return {"value": d, "lo": d - math.hypot(v1 - l1, u2 - v2), "hi": d + math.hypot(u1 - v1, v2 - l2)}
+
+
+def _same_number(a: dict, b: dict) -> bool:
+    return not differences({k: a.get(k) for k in ("ours", "ours_lo", "ours_hi", "n_counted")},
+                           {k: b.get(k) for k in ("ours", "ours_lo", "ours_hi", "n_counted")})
+
+
+def compare(rel: str, new: dict, old: dict, profile: str = "book") -> dict:
+    """How regenerated `new` compares with committed `old` (both parsed results files `rel`).
+
+    Returns {"file", "status" (EXACT | STALE | WITHIN | BEYOND), "same_fingerprint", "fingerprint",
+    "committed_fingerprint", "moved" (values that differ), "differences" (the first 20),
+    "judged" (cited numbers that moved and have an interval), "unjudged" (moved, no interval),
+    "outside", "flips", "missing" (one text each), "line"}.
+    """
+    f_new, f_old = file_fingerprint(new), file_fingerprint(old)
+    diffs = differences(new, old)
+    out = {"file": rel, "same_fingerprint": fp.same(f_new, f_old), "fingerprint": f_new,
+           "committed_fingerprint": f_old, "moved": len(diffs), "differences": diffs[:20], "judged": 0,
+           "unjudged": [], "outside": [], "flips": [], "missing": []}
+    if not diffs:
+        out["status"] = EXACT
+    elif out["same_fingerprint"]:
+        out["status"] = STALE
+    else:
+        (n_new, c_new), (n_old, c_old) = _cited(rel, new, profile), _cited(rel, old, profile)
+        out["missing"] = [f"{i}: only in the {'committed' if i in n_old else 'regenerated'} file"
+                          for i in sorted(set(n_new) ^ set(n_old))]
+        for i in sorted(set(n_new) & set(n_old)):
+            a, b = n_new[i], n_old[i]
+            if _same_number(a, b):
+                continue
+            d = move_interval(a, b)
+            if math.isnan(d["lo"]):
+                out["unjudged"].append(f"{i}: {b.get('ours')} -> {a.get('ours')}")
+                continue
+            out["judged"] += 1
+            if not d["lo"] <= 0.0 <= d["hi"]:
+                out["outside"].append(f"{i}: {b['ours']:.4g} -> {a['ours']:.4g}, difference {d['value']:+.4g} "
+                                      f"outside its interval [{d['lo']:+.4g}, {d['hi']:+.4g}]")
+        for i in sorted(set(c_new) & set(c_old)):
+            if {c_new[i], c_old[i]} == {SUPPORTED, CONTRADICTED}:
+                out["flips"].append(f"{i}: {c_old[i]} -> {c_new[i]}")
+        out["missing"] += [f"claim {i}: only in one file" for i in sorted(set(c_new) ^ set(c_old))]
+        bad = (not n_old and not c_old) or out["outside"] or out["flips"] or out["missing"]
+        out["status"] = BEYOND if bad else WITHIN
+    out["line"] = status_line(out)
+    return out
+
+
+def status_line(c: dict) -> str:
+    """The one line a table shows about its rebuild here."""
+    where = fp.describe(c.get("fingerprint"))
+    values = f"{c['moved']} value{'' if c['moved'] == 1 else 's'}"
+    if c["status"] == EXACT:
+        return f"regenerated here (fingerprint {where}): the same numbers"
+    if c["status"] == STALE:
+        return (f"regenerated here on the committed fingerprint: {values} differ, so the committed "
+                f"`{c['file']}` is stale: these are this build's numbers (first: {c['differences'][0]})")
+    if c["status"] == WITHIN:
+        return (f"regenerated here: {values} moved, all within their intervals (fingerprint {where}, "
+                f"committed on {fp.describe(c.get('committed_fingerprint'))}; {c['judged']} cited numbers moved)")
+    problems = c["outside"] + c["flips"] + c["missing"] or ["the file holds no cited number to judge"]
+    return (f"regenerated here: {values} moved, and not within their intervals: {len(c['outside'])} "
+            f"beyond, {len(c['flips'])} verdicts flipped, {len(c['missing'])} missing (first: {problems[0]})")
+
+
+def provenance_line(data: dict, rel: str) -> str:
+    """'`results/book/x.json`: commit 0123456789ab, fingerprint ...': what a citation names."""
+    prov = data.get("provenance") or {}
+    return (f"`{rel}`: commit {(prov.get('git_commit') or 'unknown')[:12]}, physics fingerprint "
+            f"{fp.describe(file_fingerprint(data))}")
+
+
+def cite(rel: str, new: dict, old: dict | None = None, profile: str = "book") -> tuple[dict, str]:
+    """(the results to show, the lines to show under the table) for `new`, regenerated here as `rel`.
+
+    The committed file (`old`, default git HEAD's) where the rebuild matches it exactly or within
+    its intervals on another fingerprint; `new` where nothing is committed or the committed file
+    is stale on its own fingerprint. Raises CitationError on a rebuild beyond the intervals.
+    """
+    old = committed(rel) if old is None else old
+    if old is None:
+        return new, f"`{rel}` is not committed: this build's numbers"
+    c = compare(rel, new, old, profile)
+    if c["status"] == BEYOND:
+        raise CitationError(f"{rel}: {c['line']}; the committed results cannot be cited for this code: "
+                            f"regenerate them on the committed fingerprint and commit them")
+    shown = new if c["status"] == STALE else old
+    return shown, f"Cited: {provenance_line(old, rel)}. {c['line'][0].upper()}{c['line'][1:]}."
