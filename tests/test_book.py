@@ -174,24 +174,8 @@ def test_report_verdicts_follow_the_intervals(project):
     assert _verdicts(report.build("book"))["adapgrasp/table5/fgw-gaw-raise-success"] == "contradicted"
 
 
-def test_report_dn_claim_counts_an_arm_that_keeps_nothing_as_behind(project):
-    from adapgrasp_lite.book import report
-
-    def arm(gp, n=1000):
-        counts = {} if gp is None else {"n_correct": round(gp * n / 100), "n_kept": n}
-        return {"ours": {"gp": {"mean": gp, "n": 1}, "fw_mre": {"mean": None}}, "paper": {},
-                "runs": [{"metrics": {"top1": 0.5}, "counts": counts}]}
-
-    rows = [{"epoch": 10, "epochs": 20, "paper_epoch": 25, "dn": arm(30.0), "no_dn": arm(None)},
-            {"epoch": 20, "epochs": 20, "paper_epoch": 50, "dn": arm(30.0), "no_dn": arm(20.0)}]
-    _write(project, "table3", _table("table3", rows))
-    assert _verdicts(report.build("book"))["adapgrasp/table3/dn-speeds-convergence"] == "supported"
-    rows[1]["no_dn"] = arm(35.0)
-    _write(project, "table3", _table("table3", rows))
-    assert _verdicts(report.build("book"))["adapgrasp/table3/dn-speeds-convergence"] == "contradicted"
-    rows[1]["no_dn"] = arm(29.0)     # one point behind over 1000 predictions: inside the noise
-    _write(project, "table3", _table("table3", rows))
-    assert _verdicts(report.build("book"))["adapgrasp/table3/dn-speeds-convergence"] == "inconclusive"
+# The Table III claim (threshold-free, paired bootstrap; an arm that predicts nothing is not
+# comparable) is tested in tests/test_verdicts.py.
 
 
 def test_report_command_writes_json_and_csv(project, capsys):

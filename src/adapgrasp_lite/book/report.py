@@ -256,16 +256,31 @@ def _best_is_adapgrasp(res: dict | None, key: str, lower: bool) -> tuple[str, st
         return NOT_COMPARABLE, "no results file"
     rows = {r["method"]: r for r in res["rows"]}
     ours = rows.get("AdapGraspNet")
-    others = {m: r for m, r in rows.items() if m != "AdapGraspNet" and r["ours"][key]["mean"] is not None}
+    others = {m: r for m, r in rows.items() if m != "AdapGraspNet"}
     vals = "; ".join(f"{m} {_fmt(r['ours'][key]['mean'])}" for m, r in rows.items())
     if ours is None or ours["ours"][key]["mean"] is None or not others:
         return NOT_COMPARABLE, vals
     verdicts, ev = [], []
     for m, r in others.items():
+        if r["ours"][key]["mean"] is None:   # keeps no (correct) prediction: nothing to be ahead of
+            verdicts.append(NOT_COMPARABLE)
+            ev.append(f"{m} has no value: not comparable")
+            continue
         d = _model_difference(r, ours, key) if lower else _model_difference(ours, r, key)  # > 0: AdapGraspNet ahead
         verdicts.append(ci.verdict(d["lo"], d["hi"]))
         ev.append(f"ahead of {m} by {_diff_text(d, '')}")
-    return ci.combine(verdicts), vals + " (" + "; ".join(ev) + ")"
+    return combine(verdicts), vals + " (" + "; ".join(ev) + ")"
+
+
+def combine(verdicts) -> str:
+    """A claim of several comparisons: contradicted if one is; else not comparable if one is (or
+    there are none); else `intervals.combine` (supported if all are, inconclusive otherwise)."""
+    v = list(verdicts)
+    if CONTRADICTED in v:
+        return CONTRADICTED
+    if not v or NOT_COMPARABLE in v:
+        return NOT_COMPARABLE
+    return ci.combine(v)
 
 
 def _rate_claim(k1, n1, k2, n2, what: str) -> tuple[str, str]:
@@ -281,35 +296,36 @@ def _level_claim(k: int, n: int, floor: float) -> str:
 
 
 def _dn_claim(t3: dict | None) -> tuple[str, str]:
-    """DN ahead at every snapshot: a higher GP, by an interval that excludes zero. Where the arm
-    without DN keeps no prediction its GP is undefined: if the DN arm keeps some, it counts as
-    ahead (the evidence says so), if neither keeps any the snapshot is not compared."""
+    """DN ahead at every snapshot on a threshold-free score (`reproduce.comparison_score`: GP at 50 %
+    recall, else best F1), by a paired bootstrap interval over the test images of DN minus no-DN
+    that excludes zero (`reproduce.arm_comparison`). An arm that predicts nothing at a snapshot makes
+    it not comparable (never "behind"); results without per-image counts are not comparable and name
+    the command that regenerates them."""
     if t3 is None:
         return NOT_COMPARABLE, "no results file"
+    rows = t3["rows"]
+    regen = reproduce.REGENERATE_TABLE3.format(profile=t3.get("profile", "book"))
+    if not rows or any(not (r.get("dn_vs_no_dn") or {}).get("computed") for r in rows):
+        return NOT_COMPARABLE, f"per-image scores not computed (the results file predates them); regenerate with `{regen}`"
+    score = reproduce.comparison_score(rows)
+    name = reproduce.SCORE_NAMES[score]
     ev, verdicts = [], []
-    for r in t3["rows"]:
-        dn, no = r["dn"]["ours"]["gp"]["mean"], r["no_dn"]["ours"]["gp"]["mean"]
-        top1 = [reproduce.summarize([run["metrics"]["top1"] for run in r[arm].get("runs", [])
-                                     if run["metrics"].get("top1") is not None])["mean"] for arm in ("dn", "no_dn")]
-        text = (f"epoch {r['epoch']}: GP with {_fmt(dn)} vs without {_fmt(no)}, top-1 "
-                f"{_fmt(None if top1[0] is None else 100 * top1[0])} vs {_fmt(None if top1[1] is None else 100 * top1[1])}")
-        if dn is None and no is None:
-            ev.append(text + " (neither keeps a prediction)")
+    for r in rows:
+        c = r["dn_vs_no_dn"]
+        empty = [("the DN arm" if a == "dn" else "the arm without DN") for a, v in c["predicts_nothing"].items() if v]
+        if empty:
+            verdicts.append(NOT_COMPARABLE)
+            ev.append(f"epoch {r['epoch']}: {' and '.join(empty)} predicts nothing (not comparable)")
             continue
-        if no is None:
-            verdicts.append(SUPPORTED)
-            ev.append(text + " (the arm without DN keeps no prediction: behind)")
-            continue
-        if dn is None:
-            verdicts.append(CONTRADICTED)
-            ev.append(text + " (the DN arm keeps no prediction: behind)")
-            continue
-        d = _model_difference(r["dn"], r["no_dn"], "gp")
-        verdicts.append(ci.verdict(d["lo"], d["hi"]))
-        ev.append(text + f", difference {_diff_text(d)}")
-    if not verdicts:
-        return NOT_COMPARABLE, "; ".join(ev)
-    return ci.combine(verdicts), "; ".join(ev)
+        x = c["scores"][score]
+        pts = {k: math.nan if x[k] is None else 100.0 * x[k] for k in ("value", "lo", "hi")}
+        verdicts.append(NOT_COMPARABLE if x["value"] is None else ci.verdict(pts["lo"], pts["hi"]))
+        ev.append(f"epoch {r['epoch']}: {name} with {_fmt(None if x['a'] is None else 100 * x['a'])} vs without "
+                  f"{_fmt(None if x['b'] is None else 100 * x['b'])}, difference {_diff_text(pts)}")
+    boot = next((r["dn_vs_no_dn"] for r in rows if "resamples" in r["dn_vs_no_dn"]), None)
+    how = (f" (paired bootstrap over {boot['images']} test images, {boot['resamples']} resamples, seed {boot['seed']})"
+           if boot else "")
+    return combine(verdicts), "; ".join(ev) + how
 
 
 def _claims(R: dict, src: dict) -> list[dict]:
@@ -330,8 +346,10 @@ def _claims(R: dict, src: dict) -> list[dict]:
     v, ev = _dn_claim(R.get("table3"))
     out.append(_claim("adapgrasp/table3/dn-speeds-convergence", A,
                       "Grasp noise queries speed convergence (Table III)",
-                      "at every epoch snapshot the arm with noise queries has the higher GP, by a 95 % interval that "
-                      "excludes zero (an arm that keeps no prediction counts as behind)", v, ev, DN_CHAPTER,
+                      "at every epoch snapshot the arm with noise queries has the higher threshold-free score (GP at "
+                      "50 % recall; best F1 where an arm does not reach 50 % recall), by a 95 % paired bootstrap "
+                      "interval over the test images that excludes zero (an arm that predicts nothing: not "
+                      "comparable)", v, ev, DN_CHAPTER,
                       src["table3"]))
     t4 = R.get("table4")
     if t4 is None:
@@ -488,7 +506,8 @@ def _value(v, std=None) -> str:
 
 def _interval(r: dict) -> str:
     if r.get("ours_lo") is None or r.get("ours_hi") is None:
-        return "–"
+        return f"n too small ({r['n_counted']})" if r.get("ours") is not None and ci.too_few(r.get("n_counted")) \
+            else "–"
     return f"[{r['ours_lo']:.2f}, {r['ours_hi']:.2f}] ({r['n_counted']})"
 
 

@@ -104,12 +104,13 @@ def _rel(path) -> str:
 # Evaluation
 # --------------------------------------------------------------------------------------------
 
-def evaluate_checkpoint(path, data, pr_curve: bool = False) -> dict:
-    """Test-split metrics of one checkpoint (`evaluate.evaluate`, threshold 0.5) plus where they came from."""
+def evaluate_checkpoint(path, data, pr_curve: bool = False, per_image: bool = False) -> dict:
+    """Test-split metrics of one checkpoint (`evaluate.evaluate`, threshold 0.5) plus where they came
+    from; with `per_image`, each image's counts at the PR thresholds (for the bootstrap of Table III)."""
     from adapgrasp_lite.training import evaluate
 
     det = evaluate.load_detector(path)
-    res = evaluate.evaluate(det, data, "test", pr_curve=pr_curve)
+    res = evaluate.evaluate(det, data, "test", pr_curve=pr_curve, per_image=per_image)
     info = det.checkpoint_info
     res["checkpoint"] = _rel(path)
     res["epoch"] = int(info["epoch"])
@@ -125,11 +126,17 @@ MEAN_COUNTS = {"fw_mae": ("fw_mae_std", "n_correct", 1.0), "fw_mre": ("fw_mre_st
 
 
 def metric_interval(runs: list, key: str, summary: dict) -> tuple[tuple | None, int | None]:
-    """((lo, hi), counted) of a Table I-III number: over seeds (t interval of the seed means) when
-    there are two or more, else from the one run's counts (Wilson for GP / recall, t for FW-MAE /
-    FW-MRE over the correct predictions); (None, None) where the run kept no counts."""
+    """((lo, hi), counted) of a Table I-III number, always inside the quantity's range: over seeds
+    when there are two or more (a t interval of the seed means on the logit scale for a rate, on the
+    log scale for FW-MAE / FW-MRE: `intervals.rate_mean_interval`, `positive_mean_interval`), else
+    from the one run's counts (Wilson for GP / recall; the log-scale t interval for FW-MAE / FW-MRE
+    over the correct predictions). A t interval needs `intervals.MIN_T_N` values: below that it is
+    ((nan, nan), counted) (`intervals.too_few(counted)`: "n too small"); (None, None) where the run
+    kept no counts."""
     if summary.get("n", 0) >= 2:
-        return intervals.mean_interval(summary["mean"], summary["std"], summary["n"]), summary["n"]
+        f = intervals.rate_mean_interval if key in RATE_COUNTS or key == "gp_at_recall50" else \
+            intervals.positive_mean_interval
+        return f(summary["mean"], summary["std"], summary["n"]), summary["n"]
     counts = (runs[0].get("counts") or {}) if runs else {}
     if key in RATE_COUNTS:
         k, n = (counts.get(c) for c in RATE_COUNTS[key])
@@ -141,7 +148,7 @@ def metric_interval(runs: list, key: str, summary: dict) -> tuple[tuple | None, 
         sd, n = counts.get(sk), counts.get(nk)
         if sd is None or not n or summary.get("mean") is None:
             return None, None
-        return intervals.mean_interval(summary["mean"], sd * f, int(n)), int(n)
+        return intervals.positive_mean_interval(summary["mean"], sd * f, int(n)), int(n)
     return None, None
 
 
@@ -204,12 +211,17 @@ def ablation_metrics(profile: str, seeds=(0,), progress: bool = True) -> dict:
             for f, e in snapshot_rows(epochs):
                 # the last row is the final checkpoint itself (shipped runs keep no copy of it)
                 snap = final if e == epochs else final.parent / f"checkpoint_epoch{e:02d}.pt"
-                if not snap.exists():
-                    raise FileNotFoundError(f"{snap} is missing: the run in {final.parent} kept no snapshot of "
-                                            f"epoch {e}; delete the folder to retrain it")
                 row = rows.setdefault(e, {"fraction": f, "paper_epoch": int(round(f * PAPER_EPOCHS)), "epoch": e,
                                           "epochs": epochs, "per_seed": []})
-                row["per_seed"].append(evaluate_checkpoint(snap, data))
+                if snap.exists():
+                    row["per_seed"].append(evaluate_checkpoint(snap, data, per_image=True))
+                elif profile in artifacts.SHIPPED_PROFILES:
+                    # a shipped run trained across sessions may lack early snapshots (runs/long/README.md):
+                    # its cells read "n/a" and the row says which file was not kept
+                    row.setdefault("not_kept", []).append(_rel(snap))
+                else:
+                    raise FileNotFoundError(f"{snap} is missing: the run in {final.parent} kept no snapshot of "
+                                            f"epoch {e}; delete the folder to retrain it")
         out[arm] = [rows[e] for e in sorted(rows)]
     return out
 
@@ -241,8 +253,10 @@ def _cell(s: dict | None, digits: int = 2) -> str:
 
 def _cell_interval(row: dict, key: str) -> str:
     """'31.75 [27.6, 36.2]': our number with its 95 % interval (`metric_interval`) where it has one."""
-    iv, _ = metric_interval(row.get("runs", []), key, row["ours"][key])
+    iv, counted = metric_interval(row.get("runs", []), key, row["ours"][key])
     text = _cell(row["ours"][key])
+    if iv is not None and intervals.too_few(counted) and row["ours"][key].get("mean") is not None:
+        return f"{text} [n too small: {counted}]"
     if iv is None or not all(np.isfinite(iv)):
         return text
     return f"{text} [{iv[0]:.1f}, {iv[1]:.1f}]"
@@ -286,16 +300,77 @@ def build_table3(ablation: dict, profile: str, seeds, started: float) -> dict:
         pe = dn_row["paper_epoch"]
         row = {"paper_epoch": pe, "epoch": dn_row["epoch"], "epochs": dn_row["epochs"],
                "fraction": dn_row["fraction"]}
+        not_kept = dn_row.get("not_kept", []) + nd_row.get("not_kept", [])
+        if not_kept:
+            row["not_kept"] = not_kept
         for arm, r in (("no_dn", nd_row), ("dn", dn_row)):
             row[arm] = {"ours": {k: summarize([_in_units(x, k) for x in r["per_seed"]]) for k in keys},
                         "paper": dict(PAPER["table3"].get(pe, {}).get(arm, {})),
                         "runs": [{"seed": x["seed"], "checkpoint": x["checkpoint"], "epoch": x["epoch"],
                                   "metrics": {k: x.get(k) for k in COLUMNS},
-                                  "counts": {k: x.get(k) for k in COUNTS}} for x in r["per_seed"]]}
+                                  "counts": {k: x.get(k) for k in COUNTS},
+                                  **({"per_image": x["per_image"]} if "per_image" in x else {})}
+                                 for x in r["per_seed"]]}
+        row["dn_vs_no_dn"] = arm_comparison(row)
         rows.append(row)
     return {"table": "table3", "title": TITLES["table3"], "profile": profile, "seeds": list(seeds),
             "units": {k: COLUMNS[k][2] for k in keys}, "split": "test", "threshold": 0.5,
             "rows": rows, "provenance": _provenance("table3", profile, seeds, started)}
+
+
+REGENERATE_TABLE3 = "adapgrasp reproduce table3 --profile {profile}"
+
+
+def arm_comparison(row: dict, resamples: int | None = None, seed: int | None = None) -> dict:
+    """DN minus no-DN at one Table III snapshot on the threshold-free scores (`core.bootstrap`: GP at
+    50 % recall and best F1), paired over the test images, from the runs' per-image counts.
+
+    Returns {"computed": False} where a run kept no per-image counts (results written before they
+    were: regenerate with REGENERATE_TABLE3); {"computed": True, "predicts_nothing": {arm: bool}}
+    where an arm keeps no prediction at any threshold (no score to compare: "not comparable");
+    else that plus `bootstrap.paired_difference`'s fields (a = DN, b = no-DN)."""
+    from adapgrasp_lite.core import bootstrap, metrics
+
+    runs = {arm: row[arm].get("runs") or [] for arm in ARMS}
+    if not all(runs.values()) or any("per_image" not in r for rr in runs.values() for r in rr):
+        return {"computed": False}
+    counts = {arm: [metrics.decode_image_counts(r["per_image"]) for r in rr] for arm, rr in runs.items()}
+    out = {"computed": True, "predicts_nothing": {arm: bootstrap.predicts_nothing(c) for arm, c in counts.items()}}
+    if any(out["predicts_nothing"].values()):
+        return out
+    out.update(bootstrap.paired_difference(counts["dn"], counts["no_dn"],
+                                           bootstrap.RESAMPLES if resamples is None else resamples,
+                                           bootstrap.SEED if seed is None else seed))
+    return out
+
+
+SCORE_NAMES = {"gp_at_recall50": "GP at 50 % recall", "best_f1": "best F1"}
+
+
+def comparison_score(rows: list) -> str:
+    """The one threshold-free score the Table III claim is judged on, for every snapshot alike:
+    "gp_at_recall50" where both arms reach 50 % recall in every bootstrap resample of every compared
+    snapshot, else "best_f1" (defined wherever an arm keeps a prediction)."""
+    for r in rows:
+        c = r.get("dn_vs_no_dn") or {}
+        if c.get("computed") and "scores" in c:
+            s = c["scores"]["gp_at_recall50"]
+            if s["undefined"] or s["value"] is None:
+                return "best_f1"
+    return "gp_at_recall50"
+
+
+def _comparison_cell(c: dict | None, score: str) -> str:
+    """'+3.1 [-2.0, +8.4]' (points): DN minus no-DN on `score` with its bootstrap interval."""
+    if not c or not c.get("computed"):
+        return "not computed"
+    if any(c["predicts_nothing"].values()):
+        return "not comparable (" + " and ".join(a.replace("_", "-").upper() for a, v in c["predicts_nothing"].items()
+                                                 if v) + " predicts nothing)"
+    s = c["scores"][score]
+    if s["value"] is None or s["lo"] is None:
+        return "n/a"
+    return f"{100 * s['value']:+.1f} [{100 * s['lo']:+.1f}, {100 * s['hi']:+.1f}]"
 
 
 def to_markdown(res: dict) -> str:
@@ -316,18 +391,36 @@ def to_markdown(res: dict) -> str:
             lines.append("| " + " | ".join(cells) + " |")
     else:
         head = ["Epochs (paper)", "ours: epoch"] + [f"{arm} {COLUMNS[k][0]} {w}" for arm in ("no-DN", "DN")
-                                                    for k in keys for w in ("paper", "ours")]
+                                                    for k in keys for w in ("paper", "ours")] + \
+               ["DN − no-DN, threshold-free (points)"]
         lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+        score = comparison_score(res["rows"])
+        head[-1] = f"DN − no-DN, {SCORE_NAMES[score]} (points)"
+        lines[-2] = "| " + " | ".join(head) + " |"
         for r in res["rows"]:
             cells = [str(r["paper_epoch"]), f"{r['epoch']} of {r['epochs']}"]
             for arm in ("no_dn", "dn"):
                 cells += [c for k in keys for c in (_paper(r[arm]["paper"].get(k)), _cell_interval(r[arm], k))]
+            cells.append(_comparison_cell(r.get("dn_vs_no_dn"), score))
             lines.append("| " + " | ".join(cells) + " |")
+        gaps = [f"epoch {r['epoch']} ({', '.join(r['not_kept'])})" for r in res["rows"] if r.get("not_kept")]
+        if gaps:
+            lines += ["", "n/a where the run kept no snapshot: " + "; ".join(gaps) + " (a run trained across "
+                      "sessions; runs/long/README.md)."]
     p = res["provenance"]
     lines += ["", f"Made by `{p['command']}` at commit `{p['git_commit']}` on {p['date']} "
                   f"({p['wall_time_s']} s). Mean ± sample standard deviation over seeds where there are several; "
-                  f"in brackets the 95 % interval (one seed: Wilson for GP and recall over the predictions, t for "
-                  f"FW-MAE and FW-MRE over the correct ones; several seeds: t over the seeds)."]
+                  f"in brackets the 95 % interval (one seed: Wilson for GP and recall over the predictions, a t "
+                  f"interval on the log scale for FW-MAE and FW-MRE over the correct ones; several seeds: t over the "
+                  f"seeds, on the logit scale for a rate and the log scale for an error; no t interval over fewer "
+                  f"than {intervals.MIN_T_N} values: 'n too small')."]
+    if res["table"] == "table3":
+        from adapgrasp_lite.core import bootstrap
+
+        lines += ["", f"DN − no-DN: GP at 50 % recall (best F1 where an arm's recall does not reach 50 % in every "
+                      f"resample of some snapshot) over the PR thresholds, with a paired percentile bootstrap over the test images "
+                      f"({bootstrap.RESAMPLES} resamples, seed {bootstrap.SEED}); 'not computed': the results predate "
+                      f"per-image counts, regenerate with `{REGENERATE_TABLE3.format(profile=res['profile'])}`."]
     return "\n".join(lines) + "\n"
 
 
