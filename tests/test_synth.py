@@ -210,7 +210,9 @@ def test_skip_resume_and_refusals(small, tmp_path):
     assert label.stat().st_mtime_ns == t0
     # an interrupted run: one image lost its label and a temporary file was left behind
     label.unlink()
-    (root / "train_img" / ".0002.png.tmp123.png").write_bytes(b"partial")
+    from adapgrasp_lite.util import temporaries
+
+    (root / "train_img" / temporaries.temporary_name("0002.png", "tmp12345")).write_bytes(b"partial")
     meta = json.loads((root / "dataset.json").read_text())
     meta["complete"] = False
     (root / "dataset.json").write_text(json.dumps(meta))
