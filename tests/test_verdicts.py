@@ -327,3 +327,33 @@ def test_rate_over_seeds_stays_inside_0_100():
     assert n == 5 and iv == pytest.approx((lo, hi))
     iv, _ = reproduce.metric_interval([{}] * 5, "fw_mae", {"mean": 3.0, "std": 4.0, "n": 5})
     assert iv[0] > 0
+
+
+def test_error_ratio_interval_is_positive_and_judges_lowest_error(project):
+    from scipy.stats import t
+
+    from adapgrasp_lite.book import report
+
+    # TF-Grasp-M against AdapGraspNet, FW-MRE of the committed Table I: 635.19 % (sd 1015.14, n 7)
+    # vs 12.22 % (sd 28.16, n 147). By hand: log ratio +- t(dof) sqrt(a + b), Welch's dof
+    m1, s1, n1, m2, s2, n2 = 635.1944, 1015.1364, 7, 12.2186, 28.159, 147
+    a, b = (s1 / m1) ** 2 / n1, (s2 / m2) ** 2 / n2
+    dof = (a + b) ** 2 / (a * a / (n1 - 1) + b * b / (n2 - 1))
+    f = math.exp(t.ppf(0.975, dof) * math.sqrt(a + b))
+    d = ci.positive_mean_ratio(m1, s1, n1, m2, s2, n2)
+    assert d["ratio"] and (d["value"], d["lo"], d["hi"]) == pytest.approx((m1 / m2, m1 / m2 / f, m1 / m2 * f))
+    assert d["lo"] > 1          # the Welch difference's interval, [-315.9, +1561.8], held zero
+    assert ci.mean_difference(m1, s1, n1, m2, s2, n2)["lo"] < 0
+    assert math.isnan(ci.positive_mean_ratio(m1, s1, 4, m2, s2, n2)["lo"])   # n < 5: none
+    # through the report: AdapGraspNet's FW-MAE a third of GR-CNN-M's, 100 correct each
+    rows = [{"method": name, "paper": {"fw_mae": 1.0, "fw_mre": 1.0},
+             "ours": {"fw_mae": {"mean": mae, "std": None, "n": 1}, "fw_mre": {"mean": mre, "std": None, "n": 1}},
+             "runs": [{"metrics": {}, "counts": {"fw_mae_std": 1.0, "fw_mre_std": 0.3, "n_correct": 100}}]}
+            for name, mae, mre in (("GR-CNN-M", 6.0, 40.0), ("AdapGraspNet", 2.0, 38.0))]
+    f = project / "results" / "book" / "table1.json"
+    f.parent.mkdir(parents=True)
+    f.write_text(json.dumps({"table": "table1", "units": {}, "rows": rows, "provenance": {}}))
+    claims = {c["id"]: c for c in report.build("book")["claims"]}
+    mae = claims["adapgrasp/table1/lowest-fw-mae"]
+    assert mae["verdict"] == "supported" and "its FW-MAE is x3.00 [" in mae["evidence"]
+    assert claims["adapgrasp/table1/lowest-fw-mre"]["verdict"] == "inconclusive"   # 40 vs 38, sd 30

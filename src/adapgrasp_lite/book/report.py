@@ -226,18 +226,28 @@ def _diff_text(d: dict, unit: str = " pts") -> str:
     return f"{d['value']:+.1f}{unit} {iv}"
 
 
+def _ratio_text(d: dict) -> str:
+    """'x2.61 [2.21, 3.08]': a ratio and its 95 % interval ('no interval' where it has none)."""
+    if d["value"] is None or not math.isfinite(d["value"]):
+        return "n/a"
+    iv = "no interval" if not math.isfinite(d["lo"]) else f"[{d['lo']:.2f}, {d['hi']:.2f}]"
+    return f"x{d['value']:.2f} {iv}"
+
+
 def _run_counts(row: dict) -> dict:
     runs = row.get("runs") or [{}]
     return {**(runs[0].get("counts") or {}), **(runs[0].get("metrics") or {})}
 
 
 def _model_difference(a: dict, b: dict, key: str) -> dict:
-    """A's metric minus B's (Tables I-II rows), in the table's units, with its 95 % interval: over
-    seeds (Welch) when both have two or more, else from the counts of the one run (Newcombe for
-    GP, Welch over the correct predictions for FW-MAE / FW-MRE)."""
+    """A's metric against B's (Tables I-II rows) with its 95 % interval: for GP A minus B in points
+    (Welch over seeds when both have two or more, else Newcombe from the one run's counts); for the
+    positive errors FW-MAE / FW-MRE the ratio A / B on the log scale (`intervals.positive_mean_ratio`,
+    over seeds or over the correct predictions), "ratio": True, so no bound implies an error < 0."""
     sa, sb = a["ours"][key], b["ours"][key]
     if sa.get("n", 0) >= 2 and sb.get("n", 0) >= 2:
-        return ci.mean_difference(sa["mean"], sa["std"], sa["n"], sb["mean"], sb["std"], sb["n"])
+        f = ci.positive_mean_ratio if key in reproduce.MEAN_COUNTS else ci.mean_difference
+        return f(sa["mean"], sa["std"], sa["n"], sb["mean"], sb["std"], sb["n"])
     ca, cb = _run_counts(a), _run_counts(b)
     if key in reproduce.RATE_COUNTS:
         k, n = reproduce.RATE_COUNTS[key]
@@ -246,8 +256,8 @@ def _model_difference(a: dict, b: dict, key: str) -> dict:
         return ci.rate_difference(ca[k], ca[n], cb[k], cb[n])
     sd, nk, f = reproduce.MEAN_COUNTS[key]
     if sa["mean"] is None or sb["mean"] is None or None in (ca.get(sd), cb.get(sd)):
-        return {"value": math.nan, "lo": math.nan, "hi": math.nan}
-    return ci.mean_difference(sa["mean"], ca[sd] * f, ca.get(nk), sb["mean"], cb[sd] * f, cb.get(nk))
+        return {"value": math.nan, "lo": math.nan, "hi": math.nan, "ratio": True}
+    return ci.positive_mean_ratio(sa["mean"], ca[sd] * f, ca.get(nk), sb["mean"], cb[sd] * f, cb.get(nk))
 
 
 def _best_is_adapgrasp(res: dict | None, key: str, lower: bool) -> tuple[str, str]:
@@ -267,6 +277,11 @@ def _best_is_adapgrasp(res: dict | None, key: str, lower: bool) -> tuple[str, st
             ev.append(f"{m} has no value: not comparable")
             continue
         d = _model_difference(r, ours, key) if lower else _model_difference(ours, r, key)  # > 0: AdapGraspNet ahead
+        if d.get("ratio"):   # an error ratio: ahead where its interval is above 1
+            ok = all(math.isfinite(d[k]) and d[k] > 0 for k in ("lo", "hi"))
+            verdicts.append(ci.verdict(math.log(d["lo"]), math.log(d["hi"])) if ok else INCONCLUSIVE)
+            ev.append(f"ahead of {m}: its {key.replace('_', '-').upper()} is {_ratio_text(d)} ours")
+            continue
         verdicts.append(ci.verdict(d["lo"], d["hi"]))
         ev.append(f"ahead of {m} by {_diff_text(d, '')}")
     return combine(verdicts), vals + " (" + "; ".join(ev) + ")"
@@ -333,11 +348,13 @@ def _claims(R: dict, src: dict) -> list[dict]:
     out = []
     v, ev = _best_is_adapgrasp(R.get("table1"), "fw_mae", lower=True)
     out.append(_claim("adapgrasp/table1/lowest-fw-mae", A, "AdapGraspNet has the lowest FW-MAE (Table I)",
-                      "our AdapGraspNet's FW-MAE is below each other model's by a 95 % interval that excludes zero",
+                      "our AdapGraspNet's FW-MAE is below each other model's: the 95 % interval of their ratio "
+                      "(log scale) excludes 1",
                       v, ev, REPRODUCE_CHAPTER, src["table1"]))
     v, ev = _best_is_adapgrasp(R.get("table1"), "fw_mre", lower=True)
     out.append(_claim("adapgrasp/table1/lowest-fw-mre", A, "AdapGraspNet has the lowest FW-MRE (Table I)",
-                      "our AdapGraspNet's FW-MRE is below each other model's by a 95 % interval that excludes zero",
+                      "our AdapGraspNet's FW-MRE is below each other model's: the 95 % interval of their ratio "
+                      "(log scale) excludes 1",
                       v, ev, REPRODUCE_CHAPTER, src["table1"]))
     v, ev = _best_is_adapgrasp(R.get("table2"), "gp", lower=False)
     out.append(_claim("adapgrasp/table2/highest-gp", A, "AdapGraspNet has the highest grasp precision (Table II)",
@@ -515,7 +532,9 @@ def claims_markdown(report: dict) -> str:
     """The claims as a Markdown table (one row and one verdict per claim)."""
     rows = [[c["claim"], c["paper"], f"**{c['verdict']}**", c["rule"], c["evidence"], _link(c["chapter"])]
             for c in report["claims"]]
-    return results.markdown_table(CLAIMS_HEADER, rows)
+    cited = report.get("citation")   # book.citing: what a reader cites, and this rebuild's line
+    head = f"{cited['what']}\n\n{cited['report']}\n\n" if cited else ""
+    return head + results.markdown_table(CLAIMS_HEADER, rows)
 
 
 def tables_of(report: dict) -> list[str]:
@@ -534,8 +553,10 @@ def numbers_markdown(report: dict, paper_table: str) -> str:
         [r["method"], r["quantity"], _value(r["paper"]), _value(r["ours"], r["ours_std"]), _interval(r),
          _value(r["difference"]), r["unit"]] for r in rows])
     files = sorted({r["results_file"] for r in rows})
+    cited = (report.get("citation") or {}).get("files", {})   # book.citing: the line of each file's rebuild
+    lines = "".join(f"\n{cited[f]}\n" for f in files if f in cited)
     return (f"**{paper_table}** (from {', '.join(f'`{f}`' for f in files)}; chapter {_link(rows[0]['chapter'])})"
-            f"\n\n{body}")
+            f"\n\n{body}{lines}")
 
 
 def sources_markdown(report: dict) -> str:
@@ -546,9 +567,15 @@ def sources_markdown(report: dict) -> str:
     lines = []
     for f, s in report["sources"].items():
         cks = ", ".join(f"{c} ({h[:12]})" for c, h in sorted(s["checkpoints"].items())) or "none"
-        lines.append(f"- **{f}**, commit {(s['git_commit'] or 'unknown')[:12]}: {s['command'] or '–'}; "
-                     f"checkpoints: {cks}")
+        lines.append(f"- **{f}**, commit {(s['git_commit'] or 'unknown')[:12]}, physics fingerprint "
+                     f"{_fingerprint(s.get('fingerprint'))}: {s['command'] or '–'}; checkpoints: {cks}")
     return "\n".join(lines) + "\n"
+
+
+def _fingerprint(f) -> str:
+    from adapgrasp_lite.sim import fingerprint
+
+    return fingerprint.describe(f)
 
 
 def to_csv(report: dict) -> str:
@@ -565,12 +592,15 @@ def to_csv(report: dict) -> str:
     return buf.getvalue()
 
 
-def write(profile: str, out_dir=None) -> dict:
+def write(profile: str, out_dir=None, cite: bool = True) -> dict:
     """Build the report of `profile` and write `report.json` and `report.csv` (atomically).
 
     Args:
         profile: "smoke" | "book" | "paper".
         out_dir: the folder to write to (default: the profile's results folder).
+        cite: in the profile's own folder, return what the book page shows: `book.citing.cited_report`
+            (the committed report where this build matches it, and each table's line); it raises
+            `citing.CitationError` where a results file moved beyond its intervals on another fingerprint.
     Returns:
         the report dict, with "files" naming what was written (relative to the project).
     """
@@ -582,6 +612,10 @@ def write(profile: str, out_dir=None) -> dict:
     fileio.write_text(out / "report.csv", text)   # first: report.json vouches for it
     fileio.write_json(out / "report.json", report)
     report["files"] = [artifacts.project_relative(out / n) for n in ("report.json", "report.csv")]
+    if cite and out_dir is None:
+        from adapgrasp_lite.book import citing
+
+        return citing.cited_report(report, profile)
     return report
 
 
@@ -617,7 +651,7 @@ def main(args) -> int:
     try:
         if args.out is not None:
             check_outputs(args.out, force=getattr(args, "force", False))
-        r = write(args.profile, args.out)
+        r = write(args.profile, args.out, cite=False)
     except errors.UsageError as exc:
         return errors.fail("report", exc, 2)
     except ValueError as exc:

@@ -133,6 +133,29 @@ def mean_difference(m1, s1, n1, m2, s2, n2, confidence: float = CONFIDENCE) -> d
     return {"value": m1 - m2, "lo": m1 - m2 - h, "hi": m1 - m2 + h}
 
 
+def positive_mean_ratio(m1, s1, n1, m2, s2, n2, confidence: float = CONFIDENCE) -> dict:
+    """{"value", "lo", "hi", "ratio": True}: m1 / m2 of two means of positive values (errors), with
+    the interval of log(m1 / m2) by the delta method, SE^2 = (s1/m1)^2/n1 + (s2/m2)^2/n2, and
+    Welch's degrees of freedom, mapped back with exp: both bounds > 0, so neither mean is implied
+    below zero (a Welch interval of m1 - m2 can be). "m1 below m2" is then "the ratio's interval
+    below 1". lo, hi nan where either rests on fewer than MIN_T_N values or a mean is not > 0."""
+    from scipy.stats import t
+
+    out = {"value": math.nan, "lo": math.nan, "hi": math.nan, "ratio": True}
+    if None in (m1, m2) or m2 == 0:
+        return out
+    out["value"] = m1 / m2
+    if (None in (s1, n1, s2, n2) or n1 < MIN_T_N or n2 < MIN_T_N or m1 <= 0 or m2 <= 0
+            or not (math.isfinite(s1) and math.isfinite(s2))):
+        return out
+    a, b = (s1 / m1) ** 2 / n1, (s2 / m2) ** 2 / n2
+    if a + b == 0:
+        return {**out, "lo": m1 / m2, "hi": m1 / m2}
+    dof = (a + b) ** 2 / (a * a / (n1 - 1) + b * b / (n2 - 1))
+    f = math.exp(t.ppf(0.5 + confidence / 2, dof) * math.sqrt(a + b))
+    return {**out, "lo": m1 / m2 / f, "hi": m1 / m2 * f}
+
+
 def verdict(lo: float, hi: float) -> str:
     """SUPPORTED when the interval [lo, hi] of "A minus B" (oriented so that the claim says > 0)
     lies above 0, CONTRADICTED below 0, INCONCLUSIVE when it holds 0 or is undefined."""
