@@ -357,3 +357,40 @@ def test_error_ratio_interval_is_positive_and_judges_lowest_error(project):
     mae = claims["adapgrasp/table1/lowest-fw-mae"]
     assert mae["verdict"] == "supported" and "its FW-MAE is x3.00 [" in mae["evidence"]
     assert claims["adapgrasp/table1/lowest-fw-mre"]["verdict"] == "inconclusive"   # 40 vs 38, sd 30
+
+
+@pytest.mark.slow  # trains the two tiny arms: about a minute on 2 busy cores
+def test_reproduce_table3_keeps_per_image_counts_and_the_paired_comparison(tmp_path, monkeypatch):
+    """Smoke profile, tiny detector: the written Table III carries each run's per-image counts, and
+    each row the bootstrap of DN - no-DN (or says an arm predicts nothing); strict JSON (no NaN)."""
+    import torch
+
+    import tiny_detector
+    from adapgrasp_lite.experiments import reproduce
+    from adapgrasp_lite.models import registry
+    from adapgrasp_lite.training import artifacts
+
+    monkeypatch.setenv("ADAPGRASP_HOME", str(tmp_path))
+    data = tiny_detector.write_dataset(tmp_path / "tiny", counts={"train": 4, "val": 2, "test": 3})
+    monkeypatch.setattr(artifacts, "ensure_dataset", lambda profile, workers=None, progress=True: data)
+    monkeypatch.setitem(registry.DETECTORS, "adapgrasp", tiny_detector.build)
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        res = reproduce.run("table3", "smoke", seeds=1, progress=False)["table3"]
+    finally:
+        torch.set_num_threads(n)
+    f = reproduce.results_dir("smoke") / "table3.json"
+    def no_constant(c):
+        raise AssertionError(f"{f.name} holds {c}: not valid JSON")
+
+    on_disk = json.loads(f.read_text(), parse_constant=no_constant)
+    for row in on_disk["rows"]:
+        for arm in ("dn", "no_dn"):
+            c = metrics.decode_image_counts(row[arm]["runs"][0]["per_image"])
+            assert c["kept"].shape[0] == 3 and c["n_gt"].sum() > 0
+        cmp = row["dn_vs_no_dn"]
+        assert cmp["computed"] is True
+        if not any(cmp["predicts_nothing"].values()):
+            assert cmp["images"] == 3 and cmp["resamples"] == bootstrap.RESAMPLES and cmp["seed"] == bootstrap.SEED
+    assert "DN − no-DN, " in reproduce.to_markdown(res) and "resamples, seed" in reproduce.to_markdown(res)
