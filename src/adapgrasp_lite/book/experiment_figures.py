@@ -80,7 +80,7 @@ def halves(header: list) -> list:
 # Column groups of the library's wide tables (`reproduce.to_markdown`, `adapgrasp_sim`).
 TABLE_GROUPS = {
     "table2": [[0, 1, 2, 5], [0, 3, 4]],              # GP, then recall
-    "table3": [[0, 1, 2, 3, 4, 5], [0, 1, 6, 7, 8, 9]],  # without, then with noise queries
+    "table3": [[0, 1, 2, 3, 4, 5], [0, 1, 6, 7, 8, 9], [0, 1, 10]],  # without, with, DN - no-DN threshold-free
     "table4": [[0, 1, 2, 3, 4, 5], [0, 6, 7, 8]],     # counts, then accuracy
     "table5": [[0, 1, 2, 3, 4], [0, 5, 6, 7]],        # counts, then accuracy
 }
