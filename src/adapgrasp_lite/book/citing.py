@@ -225,7 +225,8 @@ def status_line(c: dict) -> str:
                 f"`{c['file']}` is stale: these are this build's numbers (first: {c['differences'][0]})")
     if c["status"] == WITHIN:
         return (f"regenerated here: {values} moved, all within their intervals (fingerprint {where}, "
-                f"committed on {fp.describe(c.get('committed_fingerprint'))}; {c['judged']} cited numbers moved)")
+                f"committed on {fp.describe(c.get('committed_fingerprint'))}; {c['judged']} cited number"
+                f"{'' if c['judged'] == 1 else 's'} moved)")
     problems = c["outside"] + c["flips"] + c["missing"] or ["the file holds no cited number to judge"]
     return (f"regenerated here: {values} moved, and not within their intervals: {len(c['outside'])} "
             f"beyond, {len(c['flips'])} verdicts flipped, {len(c['missing'])} missing (first: {problems[0]})")
@@ -254,3 +255,44 @@ def cite(rel: str, new: dict, old: dict | None = None, profile: str = "book") ->
                             f"regenerate them on the committed fingerprint and commit them")
     shown = new if c["status"] == STALE else old
     return shown, f"Cited: {provenance_line(old, rel)}. {c['line'][0].upper()}{c['line'][1:]}."
+
+
+# ----------------------------------------------------------------------------------------------
+# The book's pages
+# ----------------------------------------------------------------------------------------------
+def _written(rel: str):
+    """The results file `rel` as this build wrote it (under the project), or None."""
+    f = project.home() / rel
+    try:
+        data = json.loads(f.read_text())
+    except (OSError, json.JSONDecodeError):
+        return None
+    return data if isinstance(data, dict) else None
+
+
+def cite_written(rel: str, payload: dict | None = None, profile: str = "book") -> tuple[dict, str]:
+    """`cite` for the file `rel` this build wrote (else `payload`, the in-memory result)."""
+    new = _written(rel)
+    new = payload if new is None else new
+    if new is None:
+        raise FileNotFoundError(f"{rel} does not exist: nothing to cite")
+    return cite(rel, new, profile=profile)
+
+
+def cited_report(regenerated: dict, profile: str) -> dict:
+    """The report the book's report page shows: the committed `results/<profile>/report.json`
+    where this build's report matches it (`cite`), else this build's, with "citation": {"what"
+    (the sentence that says what a reader cites), "report" (the report's line), "files" ({results
+    file: its line})}. Raises CitationError where a file moved beyond its intervals."""
+    rel = f"results/{profile}/report.json"
+    files = {f: cite_written(f, profile=profile)[1] for f in regenerated.get("sources", {})
+             if _written(f) is not None}   # first: an error names the results file, not the report
+    shown, line = cite_written(rel, regenerated, profile)
+    shown = {**shown, "files": regenerated.get("files", []), "missing": regenerated.get("missing", [])}
+    head = project.head_commit(project.package_root() or project.home()) or "unknown"
+    csv_rel = f"results/{profile}/report.csv"
+    what = (f"A reader cites `{csv_rel}` at commit {head[:12]}: every number and verdict on this page is a row of "
+            f"it{'' if committed(rel) is not None else ' (not committed yet: these are this build`s numbers)'}; "
+            f"each results file it reads is listed at the end with its commit and physics fingerprint.")
+    shown["citation"] = {"what": what, "report": line, "files": files}
+    return shown
