@@ -58,6 +58,11 @@ def check_rebuild(rel: str, now: dict, committed: dict) -> dict:
     """Fail unless `now` (regenerated) may stand for `committed`: equal on the same fingerprint,
     within the intervals on another; print how many values moved. Returns the comparison."""
     c = citing.compare(rel, now, committed)
+    assert c["status"] != citing.STALE or not c["same_fingerprint"], (
+        f"{rel} made by this code differs from the committed one on the same physics fingerprint "
+        f"({c['moved']} values, first: {'; '.join(c['differences'][:3])}); rebuild with `bash scripts/book` "
+        f"and commit results/book/")
+    assert c["status"] != citing.STALE, f"{rel}: {c['line']}; rebuild with `bash scripts/book` and commit results/book/"
     if c["same_fingerprint"] or c["status"] == citing.EXACT:
         assert c["status"] == citing.EXACT, (
             f"{rel} made by this code differs from the committed one on the same physics fingerprint "
@@ -132,6 +137,14 @@ def test_stale_results_fail_on_another_fingerprint(here, elsewhere):
                                for t in (regenerated, committed)))
     assert d["hi"] < 0   # the independent expectation: the move is beyond its interval
     with pytest.raises(AssertionError, match="not the committed one .* within its noise"):
+        check_rebuild(T5, regenerated, committed)
+
+
+def test_other_checkpoints_make_the_committed_results_stale_on_any_fingerprint(here, elsewhere):
+    committed, regenerated = _table5(150, 100, here), _table5(151, 100, elsewhere)
+    committed["provenance"]["checkpoints"] = {"runs/book/adapgrasp/checkpoint.pt": "a" * 64}
+    regenerated["provenance"]["checkpoints"] = {"runs/book/adapgrasp/checkpoint.pt": "b" * 64}
+    with pytest.raises(AssertionError, match="made with other checkpoints: 3 values differ"):
         check_rebuild(T5, regenerated, committed)
 
 

@@ -5,7 +5,8 @@ provenance. A rebuild compares what it regenerated with the committed file (git 
 `compare(rel, new, committed)`:
 
 - on the committed file's fingerprint the two must be equal (floats to 1e-9 relative, provenance
-  and timings left out: `differences`); any difference means the committed results are stale;
+  and timings left out: `differences`); any difference means the committed results are stale, and
+  so does any difference where the files name other checkpoints (their SHA-256 in provenance);
 - on another fingerprint (or where the committed file has none: "unknown"), values may move by
   the physics' last bits, amplified. What a citation needs is judged on the numbers and claims the
   reproduction report reads from the file (`report.build_from`):
@@ -99,6 +100,17 @@ def file_fingerprint(data) -> dict | None:
     return None
 
 
+def file_checkpoints(data) -> dict:
+    """{checkpoint: SHA-256} a results file names in its provenance (the report: all its sources')."""
+    if not isinstance(data, dict):
+        return {}
+    out = dict((data.get("provenance") or {}).get("checkpoints") or {})
+    for s in (data.get("sources") or {}).values() if isinstance(data.get("sources"), dict) else ():
+        if isinstance(s, dict):
+            out.update(s.get("checkpoints") or {})
+    return out
+
+
 def committed(rel: str, root=None) -> dict | None:
     """The results file `rel` (e.g. "results/book/table4.json") as git HEAD holds it, or None."""
     text = project.committed_text(rel, root)
@@ -174,7 +186,9 @@ def _same_number(a: dict, b: dict) -> bool:
 def compare(rel: str, new: dict, old: dict, profile: str = "book") -> dict:
     """How regenerated `new` compares with committed `old` (both parsed results files `rel`).
 
-    Returns {"file", "status" (EXACT | STALE | WITHIN | BEYOND), "same_fingerprint", "fingerprint",
+    STALE where values differ and the file names other checkpoints (other weights, whatever the
+    CPU) or the fingerprint is the committed one.
+    Returns {"file", "status" (EXACT | STALE | WITHIN | BEYOND), "reason", "same_fingerprint", "fingerprint",
     "committed_fingerprint", "moved" (values that differ), "differences" (the first 20),
     "judged" (cited numbers that moved and have an interval), "unjudged" (moved, no interval),
     "outside", "flips", "missing" (one text each), "line"}.
@@ -183,11 +197,14 @@ def compare(rel: str, new: dict, old: dict, profile: str = "book") -> dict:
     diffs = differences(new, old)
     out = {"file": rel, "same_fingerprint": fp.same(f_new, f_old), "fingerprint": f_new,
            "committed_fingerprint": f_old, "moved": len(diffs), "differences": diffs[:20], "judged": 0,
-           "unjudged": [], "outside": [], "flips": [], "missing": []}
+           "unjudged": [], "outside": [], "flips": [], "missing": [], "reason": ""}
+    ck_new, ck_old = file_checkpoints(new), file_checkpoints(old)
     if not diffs:
         out["status"] = EXACT
+    elif ck_new != ck_old:   # other weights: not a question of the CPU
+        out["status"], out["reason"] = STALE, "made with other checkpoints"
     elif out["same_fingerprint"]:
-        out["status"] = STALE
+        out["status"], out["reason"] = STALE, "on the committed fingerprint"
     else:
         (n_new, c_new), (n_old, c_old) = _cited(rel, new, profile), _cited(rel, old, profile)
         out["missing"] = [f"{i}: only in the {'committed' if i in n_old else 'regenerated'} file"
@@ -221,8 +238,8 @@ def status_line(c: dict) -> str:
     if c["status"] == EXACT:
         return f"regenerated here (fingerprint {where}): the same numbers"
     if c["status"] == STALE:
-        return (f"regenerated here on the committed fingerprint: {values} differ, so the committed "
-                f"`{c['file']}` is stale: these are this build's numbers (first: {c['differences'][0]})")
+        return (f"regenerated here {c['reason']}: {values} differ, so the committed `{c['file']}` is stale: "
+                f"these are this build's numbers (first: {c['differences'][0]})")
     if c["status"] == WITHIN:
         return (f"regenerated here: {values} moved, all within their intervals (fingerprint {where}, "
                 f"committed on {fp.describe(c.get('committed_fingerprint'))}; {c['judged']} cited number"
@@ -279,6 +296,9 @@ def cite_written(rel: str, payload: dict | None = None, profile: str = "book") -
     return cite(rel, new, profile=profile)
 
 
+NOT_YET = " (not committed yet: these are this build's numbers)"
+
+
 def cited_report(regenerated: dict, profile: str) -> dict:
     """The report the book's report page shows: the committed `results/<profile>/report.json`
     where this build's report matches it (`cite`), else this build's, with "citation": {"what"
@@ -292,7 +312,7 @@ def cited_report(regenerated: dict, profile: str) -> dict:
     head = project.head_commit(project.package_root() or project.home()) or "unknown"
     csv_rel = f"results/{profile}/report.csv"
     what = (f"A reader cites `{csv_rel}` at commit {head[:12]}: every number and verdict on this page is a row of "
-            f"it{'' if committed(rel) is not None else ' (not committed yet: these are this build`s numbers)'}; "
+            f"it{'' if committed(rel) is not None else NOT_YET}; "
             f"each results file it reads is listed at the end with its commit and physics fingerprint.")
     shown["citation"] = {"what": what, "report": line, "files": files}
     return shown
