@@ -100,3 +100,19 @@ def test_chapter_08_tables_end_with_their_citation_line(home):
     shutil.rmtree(home / "results" / "book")   # a profile nothing committed: this build's numbers
     res["profile"] = "smoke"
     assert figures.reproduce_tables(res)[-1] == "`results/smoke/table1.json` is not committed: this build's numbers"
+
+
+def test_a_chapter_result_is_shown_as_cited_with_its_line(home):
+    from adapgrasp_lite.experiments import adapgrasp_sim as experiments
+
+    rel = "results/book/table5.json"
+    t5 = json.loads((home / rel).read_text())
+    t5["provenance"]["fingerprint"] = ELSEWHERE
+    t5["rows"]["with"]["unstable"] += 1          # a physics move that no rate sees
+    t5["results_file"] = rel
+    (home / rel).write_text(json.dumps(t5))
+    shown = citing.cited(t5, markdown=experiments.table5_markdown)
+    committed = citing.committed(rel)
+    assert shown["rows"] == committed["rows"] and shown["markdown"] == experiments.table5_markdown(committed)
+    assert shown["citation"].startswith(f"Cited: `{rel}`: commit ") and "values moved, all within" in shown["citation"]
+    assert citing.cited({"rows": {}})["citation"] == "not written: this build's numbers"

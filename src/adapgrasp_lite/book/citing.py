@@ -316,3 +316,19 @@ def cited_report(regenerated: dict, profile: str) -> dict:
             f"each results file it reads is listed at the end with its commit and physics fingerprint.")
     shown["citation"] = {"what": what, "report": line, "files": files}
     return shown
+
+
+def cited(payload: dict, rel: str | None = None, markdown=None, profile: str = "book") -> dict:
+    """What a chapter shows of a result it just made or loaded (`payload`, written as `rel`, default
+    its "results_file"): `cite_written`'s choice, re-rendered with `markdown(shown)` into "markdown"
+    where given, and "citation", the line to print under the table. A payload never written
+    (smoke chapters) is shown as it is, with the line saying so."""
+    rel = rel or payload.get("results_file")
+    if rel is None:
+        return {**payload, "citation": "not written: this build's numbers"}
+    shown, line = cite_written(rel, payload, profile)
+    shown = dict(shown)
+    if markdown is not None:
+        shown["markdown"] = markdown(shown)
+    shown["citation"] = line
+    return shown
