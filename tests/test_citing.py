@@ -12,6 +12,7 @@ import shutil
 import pytest
 
 from adapgrasp_lite.book import citing
+from adapgrasp_lite.book.report import report_of
 from conftest import ROOT, skip_or_fail
 
 ELSEWHERE = {"id": "fedcba9876543210", "pybullet": "0123456789abcdef", "render": "0123456789abcdef",
@@ -111,8 +112,8 @@ def test_a_chapter_result_is_shown_as_cited_with_its_line(home):
     t5["rows"]["with"]["unstable"] += 1          # a physics move that no rate sees
     t5["results_file"] = rel
     (home / rel).write_text(json.dumps(t5))
-    shown = citing.cited(t5, markdown=experiments.table5_markdown)
+    shown = citing.cited(t5, report_of, markdown=experiments.table5_markdown)
     committed = citing.committed(rel)
     assert shown["rows"] == committed["rows"] and shown["markdown"] == experiments.table5_markdown(committed)
     assert shown["citation"].startswith(f"Cited: `{rel}`: commit ") and "values moved, all within" in shown["citation"]
-    assert citing.cited({"rows": {}})["citation"] == "not written: this build's numbers"
+    assert citing.cited({"rows": {}}, report_of)["citation"] == "not written: this build's numbers"

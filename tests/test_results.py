@@ -22,6 +22,7 @@ import subprocess
 import pytest
 
 from adapgrasp_lite.book import citing
+from adapgrasp_lite.book.report import report_of
 from conftest import ROOT, skip_or_fail
 
 differences = citing.differences
@@ -57,7 +58,7 @@ def test_differences_sees_numbers_and_ignores_provenance():
 def check_rebuild(rel: str, now: dict, committed: dict) -> dict:
     """Fail unless `now` (regenerated) may stand for `committed`: equal on the same fingerprint,
     within the intervals on another; print how many values moved. Returns the comparison."""
-    c = citing.compare(rel, now, committed)
+    c = citing.compare(rel, now, committed, report_of)
     assert c["status"] != citing.STALE or not c["same_fingerprint"], (
         f"{rel} made by this code differs from the committed one on the same physics fingerprint "
         f"({c['moved']} values, first: {'; '.join(c['differences'][:3])}); rebuild with `bash scripts/book` "
@@ -132,7 +133,7 @@ def test_stale_results_fail_on_another_fingerprint(here, elsewhere):
     (beyond Newcombe's interval of the difference, about +-9 points) is not noise of another CPU."""
     committed = _table5(150, 100, here)
     regenerated = _table5(125, 100, elsewhere)
-    d = citing.move_interval(*(next(r for r in citing._cited(T5, t, "book")[0].values()
+    d = citing.move_interval(*(next(r for r in citing._cited(T5, t, "book", report_of)[0].values()
                                     if r["method"] == "with FGW & GAW" and r["quantity"] == "success rate")
                                for t in (regenerated, committed)))
     assert d["hi"] < 0   # the independent expectation: the move is beyond its interval
@@ -151,14 +152,14 @@ def test_other_checkpoints_make_the_committed_results_stale_on_any_fingerprint(h
 def test_a_verdict_that_flips_is_named_and_fails(here, elsewhere):
     committed = _table5(150, 100, here)      # FGW & GAW raise success: supported
     flipped = _table5(100, 150, elsewhere)   # ... contradicted
-    c = citing.compare(T5, flipped, committed)
+    c = citing.compare(T5, flipped, committed, report_of)
     assert c["flips"] == ["adapgrasp/table5/fgw-gaw-raise-success: supported -> contradicted"]
     assert c["status"] == citing.BEYOND
 
 
 def _report_file(table5: dict) -> dict:
     """A report.json of the numbers and claims the report reads from one Table V file."""
-    r = citing.report_of(T5, table5)
+    r = report_of(T5, table5)
     r["sources"] = {T5: {"fingerprint": table5["provenance"].get("fingerprint")}}
     return r
 
@@ -170,7 +171,7 @@ def test_the_report_is_judged_by_its_numbers_and_a_lost_number_fails(here, elsew
         "status"] == citing.WITHIN
     lost = _report_file(_table5(154, 97, elsewhere))
     gone = lost["numbers"].pop(0)["id"]
-    c = citing.compare("results/book/report.json", lost, committed)
+    c = citing.compare("results/book/report.json", lost, committed, report_of)
     assert c["status"] == citing.BEYOND and c["missing"] == [f"{gone}: only in the committed file"]
 
 

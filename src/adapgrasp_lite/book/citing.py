@@ -9,7 +9,8 @@ provenance. A rebuild compares what it regenerated with the committed file (git 
   so does any difference where the files name other checkpoints (their SHA-256 in provenance);
 - on another fingerprint (or where the committed file has none: "unknown"), values may move by
   the physics' last bits, amplified. What a citation needs is judged on the numbers and claims the
-  reproduction report reads from the file (`report.build_from`):
+  reproduction report reads from the file (`report.report_of`, passed in as `reader`: the report
+  cites through this module, so this module does not import it):
   * each cited number that moved differs from the committed one by less than the 95 % interval of
     the difference: Newcombe's hybrid score interval (`core.intervals.rate_difference`) for a
     rate k of n, the same square-and-add construction (MOVER) of the two intervals for another
@@ -126,27 +127,13 @@ def committed(rel: str, root=None) -> dict | None:
 # ----------------------------------------------------------------------------------------------
 # Statistical comparison
 # ----------------------------------------------------------------------------------------------
-def report_of(rel: str, data: dict, profile: str = "book") -> dict | None:
-    """The reproduction report of the one results file `rel` (its numbers, and the claims it
-    decides), or None for a file the report does not read. A control (`-oracle`) is read as its table."""
-    from adapgrasp_lite.book import report
-
-    key = rel.rsplit("/", 1)[-1].removesuffix(".json").removesuffix("-oracle")
-    src = {k: project.project_relative(p) for k, p in report._sources(profile).items()}
-    if key not in src:
-        return None
-    src[key] = rel
-    r = report.build_from({key: data}, src, profile)
-    r["claims"] = [c for c in r["claims"] if c["results_file"] == rel]
-    return r
-
-
-def _cited(rel: str, data: dict, profile: str) -> tuple[dict, dict]:
-    """({number id: report row}, {claim id: verdict}) the report reads from the one file `rel`."""
+def _cited(rel: str, data: dict, profile: str, reader) -> tuple[dict, dict]:
+    """({number id: report row}, {claim id: verdict}) the report reads from the one file `rel`
+    (`reader`: `book.report.report_of`, passed in so that the report can cite without a cycle)."""
     if rel.endswith("/report.json") or rel == "report.json":
         r = data
     else:
-        r = report_of(rel, data, profile) or {}
+        r = reader(rel, data, profile) or {}
     return ({n["id"]: n for n in r.get("numbers", [])}, {c["id"]: c["verdict"] for c in r.get("claims", [])})
 
 
@@ -183,8 +170,9 @@ def _same_number(a: dict, b: dict) -> bool:
                            {k: b.get(k) for k in ("ours", "ours_lo", "ours_hi", "n_counted")})
 
 
-def compare(rel: str, new: dict, old: dict, profile: str = "book") -> dict:
-    """How regenerated `new` compares with committed `old` (both parsed results files `rel`).
+def compare(rel: str, new: dict, old: dict, reader, profile: str = "book") -> dict:
+    """How regenerated `new` compares with committed `old` (both parsed results files `rel`);
+    `reader(rel, data, profile)` gives the report of one file (`book.report.report_of`).
 
     STALE where values differ and the file names other checkpoints (other weights, whatever the
     CPU) or the fingerprint is the committed one.
@@ -206,7 +194,7 @@ def compare(rel: str, new: dict, old: dict, profile: str = "book") -> dict:
     elif out["same_fingerprint"]:
         out["status"], out["reason"] = STALE, "on the committed fingerprint"
     else:
-        (n_new, c_new), (n_old, c_old) = _cited(rel, new, profile), _cited(rel, old, profile)
+        (n_new, c_new), (n_old, c_old) = _cited(rel, new, profile, reader), _cited(rel, old, profile, reader)
         out["missing"] = [f"{i}: only in the {'committed' if i in n_old else 'regenerated'} file"
                           for i in sorted(set(n_new) ^ set(n_old))]
         for i in sorted(set(n_new) & set(n_old)):
@@ -256,7 +244,7 @@ def provenance_line(data: dict, rel: str) -> str:
             f"{fp.describe(file_fingerprint(data))}")
 
 
-def cite(rel: str, new: dict, old: dict | None = None, profile: str = "book") -> tuple[dict, str]:
+def cite(rel: str, new: dict, reader, old: dict | None = None, profile: str = "book") -> tuple[dict, str]:
     """(the results to show, the lines to show under the table) for `new`, regenerated here as `rel`.
 
     The committed file (`old`, default git HEAD's) where the rebuild matches it exactly or within
@@ -266,7 +254,7 @@ def cite(rel: str, new: dict, old: dict | None = None, profile: str = "book") ->
     old = committed(rel) if old is None else old
     if old is None:
         return new, f"`{rel}` is not committed: this build's numbers"
-    c = compare(rel, new, old, profile)
+    c = compare(rel, new, old, reader, profile)
     if c["status"] == BEYOND:
         raise CitationError(f"{rel}: {c['line']}; the committed results cannot be cited for this code: "
                             f"regenerate them on the committed fingerprint and commit them")
@@ -287,27 +275,27 @@ def _written(rel: str):
     return data if isinstance(data, dict) else None
 
 
-def cite_written(rel: str, payload: dict | None = None, profile: str = "book") -> tuple[dict, str]:
+def cite_written(rel: str, reader, payload: dict | None = None, profile: str = "book") -> tuple[dict, str]:
     """`cite` for the file `rel` this build wrote (else `payload`, the in-memory result)."""
     new = _written(rel)
     new = payload if new is None else new
     if new is None:
         raise FileNotFoundError(f"{rel} does not exist: nothing to cite")
-    return cite(rel, new, profile=profile)
+    return cite(rel, new, reader, profile=profile)
 
 
 NOT_YET = " (not committed yet: these are this build's numbers)"
 
 
-def cited_report(regenerated: dict, profile: str) -> dict:
+def cited_report(regenerated: dict, profile: str, reader) -> dict:
     """The report the book's report page shows: the committed `results/<profile>/report.json`
     where this build's report matches it (`cite`), else this build's, with "citation": {"what"
     (the sentence that says what a reader cites), "report" (the report's line), "files" ({results
     file: its line})}. Raises CitationError where a file moved beyond its intervals."""
     rel = f"results/{profile}/report.json"
-    files = {f: cite_written(f, profile=profile)[1] for f in regenerated.get("sources", {})
+    files = {f: cite_written(f, reader, profile=profile)[1] for f in regenerated.get("sources", {})
              if _written(f) is not None}   # first: an error names the results file, not the report
-    shown, line = cite_written(rel, regenerated, profile)
+    shown, line = cite_written(rel, reader, regenerated, profile)
     shown = {**shown, "files": regenerated.get("files", []), "missing": regenerated.get("missing", [])}
     head = project.head_commit(project.package_root() or project.home()) or "unknown"
     csv_rel = f"results/{profile}/report.csv"
@@ -318,7 +306,7 @@ def cited_report(regenerated: dict, profile: str) -> dict:
     return shown
 
 
-def cited(payload: dict, rel: str | None = None, markdown=None, profile: str = "book") -> dict:
+def cited(payload: dict, reader, rel: str | None = None, markdown=None, profile: str = "book") -> dict:
     """What a chapter shows of a result it just made or loaded (`payload`, written as `rel`, default
     its "results_file"): `cite_written`'s choice, re-rendered with `markdown(shown)` into "markdown"
     where given, and "citation", the line to print under the table. A payload never written
@@ -326,7 +314,7 @@ def cited(payload: dict, rel: str | None = None, markdown=None, profile: str = "
     rel = rel or payload.get("results_file")
     if rel is None:
         return {**payload, "citation": "not written: this build's numbers"}
-    shown, line = cite_written(rel, payload, profile)
+    shown, line = cite_written(rel, reader, payload, profile)
     shown = dict(shown)
     if markdown is not None:
         shown["markdown"] = markdown(shown)

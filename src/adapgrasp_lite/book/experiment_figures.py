@@ -101,10 +101,11 @@ def reproduce_tables(res: dict) -> list:
     book cites them (`book.citing.cite_written`): the committed results/<profile>/<table>.json where
     this build's file matches it, and a last part, the line that names its commit and fingerprint
     and how the rebuild here compares (CitationError where it moved beyond its intervals)."""
-    from adapgrasp_lite.book import citing
+    from adapgrasp_lite.book import citing, report
     from adapgrasp_lite.experiments import reproduce
 
-    res, line = citing.cite_written(f"results/{res['profile']}/{res['table']}.json", res, res["profile"])
+    res, line = citing.cite_written(f"results/{res['profile']}/{res['table']}.json", report.report_of, res,
+                                    res["profile"])
     md = reproduce.to_markdown(res)
     groups = TABLE_GROUPS.get(res["table"])
     return ([md] if groups is None else split_tables(md, groups)) + [line]

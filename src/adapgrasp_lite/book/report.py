@@ -504,6 +504,20 @@ def build_from(R: dict, src: dict, profile: str) -> dict:
             "missing": sorted(src[k] for k in src if k not in R)}
 
 
+def report_of(rel: str, data: dict, profile: str = "book") -> dict | None:
+    """The report of the one results file `rel` (its numbers, and the claims it decides), or None
+    for a file the report does not read; a control (`-oracle`) is read as its table. `book.citing`
+    compares a regenerated file with the committed one through it."""
+    key = rel.rsplit("/", 1)[-1].removesuffix(".json").removesuffix("-oracle")
+    src = {k: artifacts.project_relative(p) for k, p in _sources(profile).items()}
+    if key not in src:
+        return None
+    src[key] = rel
+    r = build_from({key: data}, src, profile)
+    r["claims"] = [c for c in r["claims"] if c["results_file"] == rel]
+    return r
+
+
 # ----------------------------------------------------------------------------------------------
 # Rendering (the book page)
 # ----------------------------------------------------------------------------------------------
@@ -615,7 +629,7 @@ def write(profile: str, out_dir=None, cite: bool = True) -> dict:
     if cite and out_dir is None:
         from adapgrasp_lite.book import citing
 
-        return citing.cited_report(report, profile)
+        return citing.cited_report(report, profile, report_of)
     return report
 
 
