@@ -376,3 +376,28 @@ def test_stopping_notebooks_prints_only_the_tools_line_and_sigkill_leftovers_go(
     assert p.returncode == 0, err.decode(errors="replace")[-2000:]
     assert not [f.name for f in out.iterdir() if f.name.startswith(".")]          # the rerun removed it
     assert "eavesdropping" not in err.decode(errors="replace")
+
+
+# ---- a full stdout names standard output -------------------------------------------------------
+
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="needs /dev/full")
+def test_a_full_stdout_is_named(run, tiny):
+    env = {**os.environ, "PYTHONPATH": SRC}
+    for argv in (["predict", str(run / "checkpoint.pt"), str(tiny / "test_img" / "0000.png")],
+                 ["data", "check", str(tiny)]):
+        with open("/dev/full", "w") as full:
+            r = subprocess.run([sys.executable, "-m", "adapgrasp_lite.cli", *argv], stdout=full,
+                               stderr=subprocess.PIPE, text=True, env=env)
+        assert r.returncode == 1, r.stderr
+        assert r.stderr.strip().splitlines() == [f"adapgrasp {' '.join(argv[:2]) if argv[0] == 'data' else argv[0]}: "
+                                                 f"No space left on device (standard output)"], r.stderr
+
+
+def test_a_full_disk_names_the_file(tmp_path, monkeypatch):
+    def full(self, *a, **k):
+        raise OSError(28, "No space left on device")
+    monkeypatch.setattr(Path, "write_text", full)
+    with pytest.raises(OSError) as e:
+        fileio.write_text(tmp_path / "log.jsonl", "x")
+    assert (e.value.errno, e.value.filename) == (28, str(tmp_path / "log.jsonl"))
+    assert not list(tmp_path.iterdir())            # the temporary went too

@@ -155,12 +155,16 @@ def main(argv=None) -> int:
     closed = _closed_streams()
     args = build_parser().parse_args(argv)
     _safe_streams()
+    if argv is None and sys.stdout is not None and not isinstance(sys.stdout, errors.NamedStream):
+        sys.stdout = errors.NamedStream(sys.stdout, "standard output")   # the real command line only
     name = _command_name(args)
     if closed:
         return errors.fail(name, f"{closed} is closed; redirect it (e.g. > /dev/null) to run the command")
     previous = signal.signal(signal.SIGTERM, _on_sigterm) if _main_thread() else None
     try:
         rc = args.func(args)
+        if isinstance(sys.stdout, errors.NamedStream):
+            sys.stdout.flush()   # what is still buffered: Python's own flush at exit would fail unnamed
     except Terminated:
         return errors.fail(name, "terminated (SIGTERM); nothing half-written is left: run it again to go on", 143)
     except KeyboardInterrupt:
@@ -174,6 +178,8 @@ def main(argv=None) -> int:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+        if isinstance(sys.stdout, errors.NamedStream) and sys.stdout.failed:
+            sys.stdout.silence()
     return int(rc or 0)
 
 

@@ -16,7 +16,7 @@ dataset's, seeded by seed, epoch and index) and every RNG used inside an epoch a
 (seed, epoch, rank), so a run resumed from the
 checkpoint of epoch k ends bit-identical to an uninterrupted one.
 
-Kept as one module (about 560 lines): the loop and everything that makes a resumed run bit-identical
+Kept as one module (about 640 lines; torch.distributed's rendezvous is `training.distributed`): the loop and everything that makes a resumed run bit-identical
 to an uninterrupted one (RNG state, seeded epochs, the run folder's lock and settings check) read in
 one place; the checkpoint format is `models.checkpoint`, the recipe `models.schedule`.
 """
@@ -49,6 +49,7 @@ from adapgrasp_lite.models.checkpoint import (
 from adapgrasp_lite.models.registry import build_detector, resolve_config, with_dn
 from adapgrasp_lite.models.schedule import Schedule, schedule_for
 from adapgrasp_lite.data import dataset_json
+from adapgrasp_lite.training.distributed import LossModule as _LossModule, barrier as _barrier, setup as _dist_setup
 
 # The loss of each of the first STEP_LOSSES optimiser steps is kept in the first log row
 # ("step_losses"): a test retrains those steps from the recorded seed and compares, the proof
@@ -168,85 +169,6 @@ def _dataset(data, split: str, input_size, hflip: bool = False, seed: int = 0):
 
 def _to_device(targets, device):
     return [{k: (v.to(device) if torch.is_tensor(v) else v) for k, v in t.items()} for t in targets]
-
-
-# --------------------------------------------------------------------------------------------
-# Distributed helpers
-# --------------------------------------------------------------------------------------------
-
-# How long a process waits for the others of WORLD_SIZE to join (seconds; torch's own default is
-# 30 min, and a rank started alone waited 765 s deaf to SIGTERM before it was killed).
-DIST_TIMEOUT_ENV, DIST_TIMEOUT_S = "ADAPGRASP_DIST_TIMEOUT_S", 60
-
-
-class RendezvousError(RuntimeError):
-    """The processes of a distributed run did not all join within the timeout."""
-
-
-def _init_process_group(backend: str, world: int) -> None:
-    """torch.distributed.init_process_group, bounded by ADAPGRASP_DIST_TIMEOUT_S (default 60 s).
-    The wait runs in a helper thread while the main thread polls it, so SIGTERM and SIGINT end it
-    at once (torch's C++ wait never returns to Python, where signal handlers run)."""
-    import datetime
-    import threading
-
-    timeout_s = errors.env_int(DIST_TIMEOUT_ENV, DIST_TIMEOUT_S)
-    if timeout_s < 1:
-        raise errors.UsageError(f"the environment variable {DIST_TIMEOUT_ENV} must be >= 1 (seconds), got {timeout_s}")
-    box = {}
-
-    def rendezvous():
-        try:
-            torch.distributed.init_process_group(backend=backend, timeout=datetime.timedelta(seconds=timeout_s))
-        except BaseException as e:   # reported by the main thread
-            box["error"] = e
-
-    t = threading.Thread(target=rendezvous, name="rendezvous", daemon=True)
-    t.start()
-    deadline = time.monotonic() + timeout_s + 10
-    while t.is_alive() and time.monotonic() < deadline:
-        t.join(0.2)
-    if t.is_alive() or "error" in box:
-        import os
-
-        where = f"{os.environ.get('MASTER_ADDR', '?')}:{os.environ.get('MASTER_PORT', '?')}"
-        why = errors.one_line(box["error"])[:160] if "error" in box else "no answer"
-        raise RendezvousError(f"the {world} processes of WORLD_SIZE={world} did not all join at {where} within "
-                              f"{timeout_s} s ({why}); start every rank (torchrun --nproc-per-node {world} ...), or "
-                              f"unset WORLD_SIZE for one process; {DIST_TIMEOUT_ENV} sets the wait")
-
-
-def _dist_setup():
-    """(rank, world, device); initialises torch.distributed under torchrun (WORLD_SIZE > 1)."""
-    world = errors.env_int("WORLD_SIZE", 1)
-    if world > 1 and not torch.distributed.is_initialized():
-        backend = "nccl" if torch.cuda.is_available() else "gloo"
-        _init_process_group(backend, world)
-    rank = torch.distributed.get_rank() if world > 1 else 0
-    if torch.cuda.is_available():
-        local = errors.env_int("LOCAL_RANK", 0)
-        torch.cuda.set_device(local)
-        device = torch.device("cuda", local)
-    else:
-        device = torch.device("cpu")
-    return rank, world, device
-
-
-def _barrier(world):
-    if world > 1:
-        torch.distributed.barrier()
-
-
-class _LossModule(torch.nn.Module):
-    """DistributedDataParallel synchronises gradients through `forward`; the contract's entry
-    point is `loss`, so this wrapper's forward is the detector's loss."""
-
-    def __init__(self, detector):
-        super().__init__()
-        self.detector = detector
-
-    def forward(self, images, targets):
-        return self.detector.loss(images, targets)
 
 
 # --------------------------------------------------------------------------------------------

@@ -21,6 +21,45 @@ def one_line(text) -> str:
     return "; ".join(p for p in parts if p) or "failed"
 
 
+class NamedStream:
+    """A text stream whose write errors name it: `cli.main` wraps sys.stdout in one, so that a
+    print into a full disk (`> file`, /dev/full) or a closed pipe fails as OSError(errno, strerror,
+    "standard output") and `describe` names where the output went, instead of a bare "No space
+    left on device". Everything else is the wrapped stream's."""
+
+    def __init__(self, stream, name: str):
+        self._stream, self._name, self.failed = stream, name, False
+
+    def _named(self, e: OSError) -> OSError:
+        self.failed = True
+        return OSError(e.errno, e.strerror or str(e), self._name) if e.filename is None else e
+
+    def write(self, text):
+        try:
+            return self._stream.write(text)
+        except OSError as e:
+            raise self._named(e) from None
+
+    def flush(self):
+        try:
+            return self._stream.flush()
+        except OSError as e:
+            raise self._named(e) from None
+
+    def silence(self) -> None:
+        """Point the stream's descriptor at /dev/null after a failure, so that Python's own flush
+        at exit does not print a second, unnamed error."""
+        try:
+            devnull = os.open(os.devnull, os.O_WRONLY)
+            os.dup2(devnull, self._stream.fileno())
+            os.close(devnull)
+        except (OSError, ValueError):
+            pass
+
+    def __getattr__(self, name):
+        return getattr(self._stream, name)
+
+
 def describe(exc: BaseException) -> str:
     """A one-line description of an exception: an OSError as `what (path)`, others by message."""
     if isinstance(exc, OSError) and exc.strerror:

@@ -42,9 +42,11 @@ def atomic_path(path, suffix: str | None = None):
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         if os.path.exists(tmp):
             os.unlink(tmp)
+        if isinstance(exc, OSError) and exc.filename is None and exc.errno:   # a full disk: name the file
+            raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from None
         raise
     finally:
         _ACTIVE.discard(tmp)
