@@ -20,7 +20,7 @@ import torch
 from adapgrasp_lite.models import numerics, registry
 from adapgrasp_lite.models.adapgrasp import AdapGraspNet, ModelConfig
 
-from conftest import ROOT
+from conftest import ROOT, in_ci
 
 
 def _tiny_net(seed=0):
@@ -160,12 +160,50 @@ def _regenerate(what, emulated: bool) -> dict:
     return json.loads(r.stdout.strip().splitlines()[-1])
 
 
+BUILT_TABLE2 = ROOT / "results" / "book" / "table2.json"
+
+
+def _table2_rows(metrics: dict) -> str:
+    """Table II's rows as `reproduce` writes them into results/book/table2.json, from
+    `model_metrics` output, as canonical JSON text (exact floats; NaN equal to NaN)."""
+    from adapgrasp_lite.experiments import reproduce
+    from adapgrasp_lite.training import results
+
+    rows = results.portable(reproduce.build_table12("table2", metrics, "book", [0], 0.0)["rows"])
+    return json.dumps(_numbers(rows), sort_keys=True)
+
+
+def built_table2() -> str | None:
+    """Under CI, the rows of results/book/table2.json (`_table2_rows`' form) when the book stage has
+    just computed it from this clean commit (its provenance names the current commit); else None."""
+    from adapgrasp_lite.util.project import git_commit
+
+    if not in_ci():
+        return None
+    try:
+        data = json.loads(BUILT_TABLE2.read_text())
+    except (OSError, ValueError):
+        return None
+    commit = git_commit()
+    if commit == "unknown" or commit.endswith("-dirty") or data.get("provenance", {}).get("git_commit") != commit:
+        return None
+    return json.dumps(_numbers(data["rows"]), sort_keys=True)
+
+
 @pytest.fixture(scope="session")
 def both_cpus(book_dataset):
     """One subprocess per kernel set for every test of the emulated CPU (about 70 s in all on
-    two idle cores, most of it Table II twice): computed once per session."""
+    two idle cores, most of it Table II twice): computed once per session. Under CI, where the
+    book stage has just computed Table II at this commit on this machine, its file stands for this
+    machine's Table II (`built_table2`) instead of a second computation (about 30 s)."""
     what = ("table2", "scene", "float32")
-    return _regenerate(what, emulated=False), _regenerate(what, emulated=True)
+    built = built_table2()
+    here = _regenerate(what if built is None else what[1:], emulated=False)
+    there = _regenerate(what, emulated=True)
+    here["table2_rows"] = built if built is not None else _table2_rows(here["table2"])
+    here["table2_source"] = "results/book/table2.json (the book stage)" if built is not None else "a subprocess"
+    there["table2_rows"] = _table2_rows(there["table2"])
+    return here, there
 
 
 @pytest.mark.slow
@@ -193,8 +231,10 @@ def _numbers(obj):
 @pytest.mark.slow
 def test_table2_is_the_same_on_the_emulated_cpu(both_cpus):
     here, there = both_cpus
-    assert set(here["table2"]) == {"ggcnn", "grcnn", "tfgrasp", "adapgrasp"}
-    assert _numbers(here["table2"]) == _numbers(there["table2"])
+    assert set(there["table2"]) == {"ggcnn", "grcnn", "tfgrasp", "adapgrasp"}
+    if "table2" in here:   # computed here too: every number evaluate returns, not only the table's
+        assert _numbers(here["table2"]) == _numbers(there["table2"])
+    assert here["table2_rows"] == there["table2_rows"], f"this machine's Table II from {here['table2_source']}"
 
 
 @pytest.mark.slow
