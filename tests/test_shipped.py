@@ -167,7 +167,8 @@ def book_data(book_dataset):
 def test_book_run_matches_the_code(model, tag, opts, book_data):
     path = artifacts.verify_shipped(model, "book", tag, **opts)
     ck = checkpoint.load_checkpoint(path)
-    assert ck["epoch"] == profiles.get("book").epochs
+    assert ck["epoch"] == ck["settings"]["epochs"] == {**{"epochs": profiles.get("book").epochs},
+                                                      **artifacts.recipe(model, "book", tag)}["epochs"]
     assert "optimizer" not in ck
     record = json.loads((path.parent / "run.json").read_text())
     final = record["files"]["checkpoint.pt"]
@@ -197,12 +198,14 @@ def test_book_run_float64_replay_repeats_on_any_cpu(model, tag, opts, book_data)
 @pytest.mark.parametrize("model,tag,opts", BOOK_RUNS, ids=[m + t for m, t, _ in BOOK_RUNS])
 def test_book_run_float64_replay_is_the_float32_run(model, tag, opts):
     """The replay and the float32 training describe the same run: equal first losses to float32
-    resolution, and the later ones within the drift of float32 round-off (measured <= 0.52 %)."""
+    resolution (the gated recipe's IoU targets: 5e-4), and the later ones within the drift of float32
+    round-off (measured <= 0.52 %; the gated recipe <= 2.0 %: `artifacts.link_tolerances`)."""
     rec = _run_record(model, tag)
-    f32 = checkpoint.load_checkpoint(artifacts.run_dir(model, "book", tag) / "checkpoint.pt")["history"][0]["step_losses"]
-    f64 = rec["replay_float64"]["losses"]
-    assert f64[0] == pytest.approx(f32[0], rel=artifacts.LINK_STEP0_RTOL)
-    assert f64 == pytest.approx(f32[:len(f64)], rel=artifacts.LINK_RTOL)
+    ck = checkpoint.load_checkpoint(artifacts.run_dir(model, "book", tag) / "checkpoint.pt")
+    f32, f64 = ck["history"][0]["step_losses"], rec["replay_float64"]["losses"]
+    step0, later = artifacts.link_tolerances(ck["settings"]["config"])
+    assert f64[0] == pytest.approx(f32[0], rel=step0)
+    assert f64 == pytest.approx(f32[:len(f64)], rel=later)
     assert rec["kernels"]["cpu"] == rec["machine"]["cpu"]
 
 
@@ -221,7 +224,7 @@ def test_book_run_first_steps_retrain_to_the_recorded_losses(model, tag, opts, b
     torch.set_num_threads(1)   # the shipped runs trained with one thread: the same reduction order
     try:
         row = train.train(model, book_data, tmp_path / "probe", profile="book", seed=ck["settings"]["seed"],
-                          progress=False, max_steps=len(recorded), **opts)
+                          progress=False, max_steps=len(recorded), **{**artifacts.recipe(model, "book", tag), **opts})
     finally:
         torch.set_num_threads(threads)
     assert row["step_losses"] == pytest.approx(recorded, rel=1e-5)

@@ -48,6 +48,23 @@ class ShippedCheckpointError(RuntimeError):
     """A shipped checkpoint is missing or was trained with other settings than the code would use."""
 
 
+# The recipe of a shipped run where it is not the profile's default (`cpu` preset, profile epochs):
+# {profile: {run name: train options}}. The book's AdapGraspNet and its no-DN arm are the long runs
+# of the gated recipe (runs/long/README.md, results/search/): three times the GP at 50 % recall of
+# the 70-epoch `cpu` recipe on images of a seed no recipe was chosen on.
+GATED_RECIPE = {"config": "configs/adapgrasp-qfl-o2m-enc3.json", "epochs": 150}
+RECIPES = {"book": {"adapgrasp": GATED_RECIPE, "adapgrasp_nodn": GATED_RECIPE}}
+
+
+def recipe(model: str, profile: str, tag: str = "") -> dict:
+    """The train options of the run `model + tag` of `profile` beyond the defaults (a config file
+    path resolved under the project home)."""
+    opts = dict(RECIPES.get(profile, {}).get(model + tag, {}))
+    if isinstance(opts.get("config"), str) and opts["config"].endswith(".json"):
+        opts["config"] = str(home() / opts["config"])
+    return opts
+
+
 def retrain_command(profile: str) -> str:
     return f"adapgrasp prepare --profile {profile} --train"
 
@@ -62,6 +79,7 @@ def verify_shipped(model: str, profile: str, tag: str = "", **train_options) -> 
     from adapgrasp_lite.models import checkpoint
     from adapgrasp_lite.training import train
 
+    train_options = {**recipe(model, profile, tag), **train_options}
     path = run_dir(model, profile, tag) / "checkpoint.pt"
     if not path.exists():
         raise ShippedCheckpointError(f"{path} is missing: the {profile!r} profile's checkpoints are shipped with "
@@ -92,6 +110,7 @@ def ensure_checkpoint(model: str, profile: str, tag: str = "", progress: bool = 
     from adapgrasp_lite.training import train
 
     data = ensure_dataset(profile, progress=progress)
+    train_options = {**recipe(model, profile, tag), **train_options}
     if train_missing is None:  # extra seeds (reproduce --seeds N) are not shipped: they train
         train_missing = profile not in SHIPPED_PROFILES or model + tag not in run_names()
     if not train_missing:
@@ -139,6 +158,19 @@ REPLAY_STEPS = 8         # steps replayed: float64 convolutions are slow (a base
 REPLAY_RTOL = 1e-10      # a replay on any CPU against the recorded one (measured: <= 4e-15)
 LINK_STEP0_RTOL = 1e-6   # the replay's first loss against the float32 run's (float32 resolution)
 LINK_RTOL = 0.01         # its losses against the float32 ones (measured: <= 0.52 % over 8 steps)
+# With IoU-quality targets (`cls_target: "iou"`, the gated recipe) the loss itself is float32-sensitive:
+# its targets are rotated IoUs by polygon clipping, and the first float32 step of the same run gave
+# 22.36113 on an AVX2 EPYC and 22.36084 on an AVX-512 one (1.3e-5 apart). Measured float64 replay
+# against float32 run: step 0 5.1e-5 (AdapGraspNet) and 1.2e-4 (no-DN arm); steps 1-7 up to 2.0 %.
+# A changed loss weight or data order moves step 0 by 1e-3 and more, so 5e-4 still tells them apart.
+LINK_STEP0_RTOL_IOU, LINK_RTOL_IOU = 5e-4, 0.03
+
+
+def link_tolerances(config: dict) -> tuple[float, float]:
+    """(step-0, later-step) relative tolerances of a run's float64 replay against its float32 losses."""
+    if config.get("cls_target") == "iou":
+        return LINK_STEP0_RTOL_IOU, LINK_RTOL_IOU
+    return LINK_STEP0_RTOL, LINK_RTOL
 
 
 def replay_float64(run, data=None) -> list[float]:
@@ -199,13 +231,17 @@ def same_kernels(recorded: dict) -> tuple[bool, str]:
     return True, ""
 
 
-def ship_run(run: Path, data, threads: int = 1, wall_s: float | None = None, keep_snapshots=None) -> dict:
+def ship_run(run: Path, data, threads: int = 1, wall_s: float | None = None, keep_snapshots=None,
+             trained_on: dict | None = None, machines: list | None = None) -> dict:
     """Turn a finished run folder into what the repository ships; returns its run.json record.
 
     Every `checkpoint*.pt` is rewritten model-only (no optimiser or RNG state). The final
     checkpoint is stored in half precision when that keeps every val metric within HALF_TOLERANCE
     of full precision (measured here), else in full precision; epoch snapshots always in half
-    precision, with the measured gap recorded. Snapshots are kept only when `keep_snapshots`
+    precision, with the measured gap recorded. `trained_on` is the kernel fingerprint of the machine
+    that trained the first steps (default: this one; `record_replay`); `machines`, for a run trained
+    across sessions, lists {"epochs", "kernels"} of each stretch (recorded as is).
+    Snapshots are kept only when `keep_snapshots`
     (default: the run folder's name is one of SNAPSHOT_RUNS), and never the last one, which holds
     the final weights again. `run.json` records the machine, threads, training time,
     the commit, the kernel fingerprint and the float64 replay of the first steps (`record_replay`)
@@ -268,10 +304,12 @@ def ship_run(run: Path, data, threads: int = 1, wall_s: float | None = None, kee
         "cpu_hours": round(train_s * threads / 3600.0, 3),
         "git_commit": git_commit(), "files": files,
     }
+    if machines:
+        record["machines"] = machines
     from adapgrasp_lite.util import fileio
 
     fileio.write_json(run / "run.json", record)
-    return record_replay(run, data=data)   # replayed on the data it trained on, not the profile's
+    return record_replay(run, trained_on=trained_on, data=data)   # replayed on the data it trained on
 
 
 # Run-folder tags of the ablation arms, shared by `reproduce`, `experiments` and `prepare`.
