@@ -401,3 +401,31 @@ def test_a_full_disk_names_the_file(tmp_path, monkeypatch):
         fileio.write_text(tmp_path / "log.jsonl", "x")
     assert (e.value.errno, e.value.filename) == (28, str(tmp_path / "log.jsonl"))
     assert not list(tmp_path.iterdir())            # the temporary went too
+
+
+@pytest.mark.parametrize("value, needle", [
+    ({"filters": "abc"}, "the field 'filters' must be a list of 6 positive numbers, got abc"),
+    ({"filters": [0, 0, 0, 0, 0, 0]}, "the field 'filters' must be a list of 6 positive numbers, got [0, 0, 0, 0, 0, 0]"),
+    ({"filters": [4, 4]}, "the field 'filters' must be a list of 6 positive numbers, got [4, 4]"),
+    ({"lr": "fast"}, "the field 'lr' must be a positive number, got fast"),
+    ({"batch_size": 0}, "the field 'batch_size' must be a positive integer, got 0"),
+    ({"weight_decay": -1}, "the field 'weight_decay' must be a non-negative number, got -1"),
+    ({"max_width": 0}, "the field 'max_width' must be a positive number, got 0"),
+])
+def test_config_values_of_the_wrong_kind_name_the_field(value, needle, tiny, tmp_path, capsys):
+    conf = tmp_path / "v.json"
+    conf.write_text(json.dumps(value))
+    assert cli.main(_train(tiny, tmp_path / "r", conf)) == 1
+    assert _err(capsys) == f"adapgrasp train: config file {conf}: {needle}"
+    assert not (tmp_path / "r").exists()
+
+
+def test_the_shipped_configs_pass_the_value_check():
+    from adapgrasp_lite.models import registry
+
+    for name in ("cpu", "paper"):
+        registry.checked_config("adapgrasp", ModelConfig.preset(name).to_dict())
+    for name in baselines.NAMES:
+        registry.checked_config(name, baselines.default_config(name))
+    for f in sorted((Path(__file__).resolve().parents[1] / "configs").glob("*.json")):
+        registry.resolve_config("adapgrasp", str(f))

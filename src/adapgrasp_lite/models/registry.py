@@ -107,6 +107,65 @@ def allowed_keys(model: str) -> tuple[str, ...] | None:
     return None
 
 
+_ANY_LENGTH = ("feature_strides",)   # list fields whose length may differ from the default's
+_POSITIVE = ("lr", "lr_backbone", "max_width", "gamma")   # float fields that must be > 0 (others >= 0)
+
+
+def _defaults(model: str) -> dict:
+    """Every key of `model`'s config with its default value (model fields and recipe keys)."""
+    import dataclasses
+
+    from adapgrasp_lite.models.schedule import Schedule
+
+    recipe = {f.name: f.default for f in dataclasses.fields(Schedule)}
+    if model == "adapgrasp":
+        from adapgrasp_lite.models.adapgrasp.config import ModelConfig
+
+        return {**recipe, **{f.name: f.default for f in dataclasses.fields(ModelConfig)}}
+    from adapgrasp_lite.models import baselines
+
+    return {**recipe, **baselines.default_config(model)}
+
+
+def _kind_error(value, default, key: str = ""):
+    """What `value` must be, judged by the default's kind (None when it is fine): a number of
+    the default's type, an integer > 0 where the default is > 0, a float >= 0 (> 0 for the
+    _POSITIVE ones), a list like the
+    default's; true/false; a string (the model checks its choices itself)."""
+    num = lambda v: isinstance(v, (int, float)) and not isinstance(v, bool)
+    if isinstance(default, bool):
+        return None if isinstance(value, bool) else "true or false"
+    if num(default):
+        integer = isinstance(default, int)
+        positive = default > 0 and (integer or key in _POSITIVE)   # a float weight or sigma may be 0
+        sign = "positive" if positive else "non-negative"
+        ok = (isinstance(value, int) if integer else num(value)) and not isinstance(value, bool)
+        if ok and value == value and abs(value) != float("inf") and (value > 0 if positive else value >= 0):
+            return None
+        return f"a {sign} {'integer' if integer else 'number'}"
+    if isinstance(default, (list, tuple)):
+        return None if isinstance(value, list) and value and all(num(v) and v > 0 for v in value) else \
+            f"a list of {len(default)} positive numbers"
+    if isinstance(default, str):
+        return None if isinstance(value, str) else "a string"
+    return None
+
+
+def _check_values(model: str, config: dict, source) -> None:
+    """ValueError naming `source` and the field for a value of the wrong kind or sign (a string
+    lr, filters [0, ...], a batch size 0), before any of it reaches Python's or OpenCV's own
+    error text; a list field of a fixed length (all but feature_strides) must keep it."""
+    base = _defaults(model)
+    for k, v in config.items():
+        if k not in base or k in ("preset", "name"):
+            continue
+        what = _kind_error(v, base[k], k)
+        if what is None and isinstance(base[k], (list, tuple)) and k not in _ANY_LENGTH and len(v) != len(base[k]):
+            what = f"a list of {len(base[k])} positive numbers"
+        if what is not None:
+            raise ValueError(f"{source}: the field {k!r} must be {what}, got {str(v)[:40]}")
+
+
 def checked_config(model: str, config: dict, source: str = "the config") -> dict:
     """`config` checked against the schema of `model` (`allowed_keys`); for a baseline, completed
     with its defaults (`baselines.default_config`), so that the recipe keys a file leaves out keep
@@ -130,6 +189,7 @@ def checked_config(model: str, config: dict, source: str = "the config") -> dict
         else:
             what = f"{source}: unknown key(s) {listed} for {model}"
         raise ValueError(f"{what}; allowed keys: {', '.join(allowed)}")
+    _check_values(model, config, source)
     if model in MODELS[1:]:
         from adapgrasp_lite.models import baselines
 
