@@ -394,3 +394,18 @@ def test_reproduce_table3_keeps_per_image_counts_and_the_paired_comparison(tmp_p
         if not any(cmp["predicts_nothing"].values()):
             assert cmp["images"] == 3 and cmp["resamples"] == bootstrap.RESAMPLES and cmp["seed"] == bootstrap.SEED
     assert "DN − no-DN, " in reproduce.to_markdown(res) and "resamples, seed" in reproduce.to_markdown(res)
+
+
+def test_a_snapshot_a_run_did_not_keep_is_left_out_of_the_claim_and_named(project):
+    """A run trained across sessions may lack early snapshots (their rows n/a): the claim is judged
+    on the snapshots both arms kept, and says which epochs it could not judge."""
+    res = _table3(project, [(_arm(GOOD, 75.0), _arm(POOR, 25.0)), (_arm(GOOD, 75.0), _arm(POOR, 25.0))])
+    empty = {"ours": {}, "paper": {}, "runs": []}
+    res["rows"][0].update(dn=empty, no_dn=empty, not_kept=["runs/book/adapgrasp/checkpoint_epoch01.pt"],
+                          dn_vs_no_dn={"computed": False})
+    (project / "results" / "book" / "table3.json").write_text(json.dumps(res))
+    v, ev = _dn_claim()
+    assert v == "supported" and ev.startswith("epoch 2:") and ev.endswith("epochs 1 not judged (a snapshot was not kept)")
+    res["rows"][1].update(not_kept=["runs/book/adapgrasp_nodn/checkpoint_epoch02.pt"])
+    (project / "results" / "book" / "table3.json").write_text(json.dumps(res))
+    assert _dn_claim() == ("not comparable", "no snapshot kept by both arms (epochs [1, 2] not kept)")

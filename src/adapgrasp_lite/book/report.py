@@ -318,9 +318,13 @@ def _dn_claim(t3: dict | None) -> tuple[str, str]:
     the command that regenerates them."""
     if t3 is None:
         return NOT_COMPARABLE, "no results file"
-    rows = t3["rows"]
+    # a snapshot a run did not keep (trained across sessions: reproduce.ablation_metrics) is no evidence
+    unkept = [r["epoch"] for r in t3["rows"] if r.get("not_kept")]
+    rows = [r for r in t3["rows"] if not r.get("not_kept")]
     regen = reproduce.REGENERATE_TABLE3.format(profile=t3.get("profile", "book"))
-    if not rows or any(not (r.get("dn_vs_no_dn") or {}).get("computed") for r in rows):
+    if not rows:
+        return NOT_COMPARABLE, f"no snapshot kept by both arms (epochs {unkept} not kept)"
+    if any(not (r.get("dn_vs_no_dn") or {}).get("computed") for r in rows):
         return NOT_COMPARABLE, f"per-image scores not computed (the results file predates them); regenerate with `{regen}`"
     score = reproduce.comparison_score(rows)
     name = reproduce.SCORE_NAMES[score]
@@ -340,7 +344,8 @@ def _dn_claim(t3: dict | None) -> tuple[str, str]:
     boot = next((r["dn_vs_no_dn"] for r in rows if "resamples" in r["dn_vs_no_dn"]), None)
     how = (f" (paired bootstrap over {boot['images']} test images, {boot['resamples']} resamples, seed {boot['seed']})"
            if boot else "")
-    return combine(verdicts), "; ".join(ev) + how
+    skipped = f"; epochs {', '.join(map(str, unkept))} not judged (a snapshot was not kept)" if unkept else ""
+    return combine(verdicts), "; ".join(ev) + how + skipped
 
 
 def _claims(R: dict, src: dict) -> list[dict]:
