@@ -177,7 +177,8 @@ def test_jacquard_bad_input(tmp_path):
 
 def test_scan_valid_folder():
     assert scan.scan_dataset(TINY) == []
-    assert scan._scan(TINY)[1] == {"images": 3, "objects": 6, "grasps": 7}
+    assert scan._scan(TINY)[1] == {"images": 3, "objects": 6, "grasps": 7,
+                                   "splits": {"train": {"images": 2, "grasps": 6}, "val": {"images": 1, "grasps": 1}}}
 
 
 def test_scan_reports_every_problem():

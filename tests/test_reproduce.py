@@ -17,6 +17,7 @@ import tiny_detector
 from adapgrasp_lite.training import artifacts, results, train
 from adapgrasp_lite.models import checkpoint, registry
 from adapgrasp_lite.experiments import reproduce
+from adapgrasp_lite.sim import fingerprint
 
 
 @pytest.fixture(autouse=True, scope="module")
@@ -79,6 +80,7 @@ def test_all_tables_two_seeds_then_rerun_only_evaluates(home):
         # what was returned, as results.write stores it: paths relative to the project, checkpoint digests
         written = results.portable(json.loads(json.dumps(res[t])))
         written["provenance"]["checkpoints"] = results.checkpoint_digests(written)
+        written["provenance"]["fingerprint"] = fingerprint.fingerprint()   # this machine's, as written
         assert on_disk == written and on_disk["provenance"]["checkpoints"]
         md = (home / "runs" / "smoke" / "results" / f"{t}.md").read_text()
         assert "profile `smoke`" in md and f"adapgrasp reproduce {t} --profile smoke --seeds 2" in md
