@@ -33,6 +33,9 @@ from adapgrasp_lite.training import artifacts, results, train
 from adapgrasp_lite.models import checkpoint, registry
 from adapgrasp_lite.util import fileio
 
+# the gated recipe's levers with the lr drop past the end: the base of round 3's arms
+R3 = {"drop_at": 1.0, "cls_target": "iou", "enc_repeat": 3}
+
 # name -> (model, preset, config overrides incl. schedule keys, what it tests)
 VARIANTS = {
     "cpu-b4": ("adapgrasp", "cpu", {}, "the shipped recipe: cpu preset, batch 4, lr 4e-4, x0.1 at 75 %"),
@@ -55,6 +58,14 @@ VARIANTS = {
                      "both levers"),
     "qfl-o2m-enc5": ("adapgrasp", "cpu", {"drop_at": 1.0, "cls_target": "iou", "enc_repeat": 5},
                      "both levers, ground truth x5 for the encoder"),
+    # round 3 (issue 26): the levers not yet measured, each against the gated recipe
+    # (configs/adapgrasp-qfl-o2m-enc3.json) without its lr drop, "r3-control", run with 2 seeds
+    "r3-control": ("adapgrasp", "cpu", {**R3}, "the gated recipe (QFL + one-to-many encoder), no lr drop (control)"),
+    "r3-lr8e-4": ("adapgrasp", "cpu", {**R3, "lr": 8e-4}, "twice the learning rate"),
+    "r3-lr2e-4": ("adapgrasp", "cpu", {**R3, "lr": 2e-4}, "half the learning rate"),
+    "r3-clip1": ("adapgrasp", "cpu", {**R3, "clip": 1.0}, "gradient clipping at norm 1.0 instead of 0.1"),
+    "r3-b8": ("adapgrasp", "cpu", {**R3, "batch_size": 8, "lr": 5.66e-4},
+              "batch 8 with the lr scaled by sqrt(8/4)"),
     "ggcnn": ("ggcnn", "cpu", {}, "GG-CNN-M"),
     "grcnn": ("grcnn", "cpu", {}, "GR-CNN-M"),
     "tfgrasp": ("tfgrasp", "cpu", {}, "TF-Grasp-M"),
