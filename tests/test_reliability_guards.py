@@ -174,6 +174,33 @@ def test_report_out_replaces_only_its_own_report(tmp_path, monkeypatch, capsys):
     assert (out / "report.csv").read_text() == edited
 
 
+def test_report_without_out_guards_its_default_folder_the_same_way(tmp_path, monkeypatch, capsys):
+    home = tmp_path / "home"
+    monkeypatch.setenv("ADAPGRASP_HOME", str(home))
+    folder = home / "runs" / "smoke" / "results"           # the smoke profile's results folder
+    folder.mkdir(parents=True)
+    mine = '{"notes": "my adapgrasp-lite report"}\n'       # mentions the tool: still not ours
+    (folder / "report.json").write_text(mine)
+    argv = ["report", "--profile", "smoke"]
+    assert cli.main(argv) == 1
+    lines = capsys.readouterr().err.strip().splitlines()
+    assert lines == [f"adapgrasp report: the default --out {folder / 'report.json'} exists and was not written "
+                     f"by `adapgrasp report` (it may be a checkpoint, an image or someone's file); choose another "
+                     f"name or pass --force to replace it"], lines
+    assert (folder / "report.json").read_text() == mine and not (folder / "report.csv").exists()
+    assert cli.main([*argv, "--force"]) == 0
+    assert capsys.readouterr().err.splitlines() == [
+        f"adapgrasp report --force: replacing {folder / 'report.json'} (was not written by `adapgrasp report`)"]
+    assert json.loads((folder / "report.json").read_text())["written_by"] == "adapgrasp-lite report"
+    assert cli.main(argv) == 0                                 # its own files: rewritten quietly
+    assert capsys.readouterr().err == ""
+    (folder / "report.csv").write_text("kind,id\nmine,1\n")   # a CSV our report.json does not vouch for
+    assert cli.main(argv) == 1
+    assert _err(capsys).startswith(f"adapgrasp report: the default --out {folder / 'report.csv'} exists and is "
+                                   f"not the CSV that our report.json beside it records")
+    assert (folder / "report.csv").read_text() == "kind,id\nmine,1\n"
+
+
 # ---- 4. the project root and its commit: nothing of the current folder runs ---------------------
 
 def _trap(folder: Path) -> Path:

@@ -641,35 +641,40 @@ def write(profile: str, out_dir=None, cite: bool = True) -> dict:
 MARK = "adapgrasp-lite report"   # outputs.marker("report")
 
 
-def check_outputs(out, force: bool = False) -> None:
+def check_outputs(out, force: bool = False, flag: str = "--out") -> None:
     """OutputError for an --out folder whose report.json / report.csv this command did not
     write, unless `force` (which names them on stderr). report.json is ours when it carries
     `written_by` MARK; report.csv (CSV has no place for a marker) when that report.json records
-    its SHA-256 (`csv_sha256`): a hand-edited CSV is someone's file."""
+    its SHA-256 (`csv_sha256`): a hand-edited CSV is someone's file. `flag`: how the messages
+    name the folder ("the default --out" when it is the profile's results folder)."""
     from adapgrasp_lite.util import outputs
 
     guard = outputs.Guard("report", force=force)
-    folder = guard.folder("--out", out, longest_name="report.json")
+    folder = guard.folder(flag, out, longest_name="report.json")
     js, cs = folder / "report.json", folder / "report.csv"
     ours_json = outputs.made_by(js, MARK, "json")
-    guard.file("--out", js, mark=MARK, kind="json")
+    guard.file(flag, js, mark=MARK, kind="json")
     try:
         recorded = json.loads(fileio.read_text(js)).get("csv_sha256") if ours_json else None
         ours_csv = recorded is not None and fileio.sha256_file(cs) == recorded
     except (OSError, ValueError, AttributeError):
         ours_csv = False
     fileio.check_output_file(cs)
-    guard.existing("--out", cs, ours_csv, "is not the CSV that our report.json beside it records")
+    guard.existing(flag, cs, ours_csv, "is not the CSV that our report.json beside it records")
 
 
 def main(args) -> int:
     """`adapgrasp report --profile P [--out DIR] [--force]`: write the report; 1 and one line on
-    a bad results file or an --out holding report files this command did not write."""
+    a bad results file or an --out (given, or the default: the profile's results folder) holding
+    report files this command did not write."""
     from adapgrasp_lite.util import errors
 
     try:
         if args.out is not None:
             check_outputs(args.out, force=getattr(args, "force", False))
+        else:
+            check_outputs(reproduce.results_dir(args.profile), force=getattr(args, "force", False),
+                          flag="the default --out")
         r = write(args.profile, args.out, cite=False)
     except errors.UsageError as exc:
         return errors.fail("report", exc, 2)
