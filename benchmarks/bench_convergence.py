@@ -66,6 +66,8 @@ VARIANTS = {
     "r3-clip1": ("adapgrasp", "cpu", {**R3, "clip": 1.0}, "gradient clipping at norm 1.0 instead of 0.1"),
     "r3-b8": ("adapgrasp", "cpu", {**R3, "batch_size": 8, "lr": 5.66e-4},
               "batch 8 with the lr scaled by sqrt(8/4)"),
+    "r3-ema": ("adapgrasp", "cpu", {**R3, "ema_decay": 0.999}, "weight EMA 0.999 with a ramp"),
+    "r3-warmup": ("adapgrasp", "cpu", {**R3, "warmup_steps": 400}, "a 400-step linear lr warm-up"),
     "ggcnn": ("ggcnn", "cpu", {}, "GG-CNN-M"),
     "grcnn": ("grcnn", "cpu", {}, "GR-CNN-M"),
     "tfgrasp": ("tfgrasp", "cpu", {}, "TF-Grasp-M"),
@@ -127,6 +129,38 @@ def score_run(run: Path, score_data: Path, splits, train_images: int, data: Path
     return points
 
 
+def summarize_main(files, control: str, out: Path, argv) -> int:
+    """`--summarize`: group the scored curves of `files` by variant (one seed each), judge every
+    variant against `control` at equal CPU-seconds (`training.search`), print and write the table."""
+    from adapgrasp_lite.training import search
+
+    curves, sources = {}, {}
+    for f in files:
+        try:
+            d = json.loads(Path(f).read_text())
+        except (OSError, ValueError) as e:
+            print(f"error: --summarize {f}: not a readable results file ({e})", file=sys.stderr)
+            return 2
+        for name, v in d.get("variants", {}).items():
+            if not v.get("scores"):
+                print(f"error: --summarize {f}: variant {name} has no scores (run it with --score-data)",
+                      file=sys.stderr)
+                return 2
+            curves.setdefault(name, []).append(v["scores"])
+            sources.setdefault(name, []).append({"file": str(f), "seeds": d.get("provenance", {}).get("seeds")})
+    if control not in curves:
+        print(f"error: --control {control} is in none of the --summarize files", file=sys.stderr)
+        return 2
+    rows = search.summarize(curves, control)
+    md = search.markdown(rows)
+    print(md)
+    cmd = "benchmarks/bench_convergence.py " + " ".join(sys.argv[1:] if argv is None else argv)
+    fileio.write_json(out, {"control": control, "rows": rows, "markdown": md, "sources": sources,
+                            "provenance": results.provenance(cmd, "book", [], started=time.time())})
+    print(f"wrote {out}")
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--variants", nargs="*", default=["cpu-b4", "cpu-b8"], choices=sorted(VARIANTS))
@@ -144,7 +178,13 @@ def main(argv=None) -> int:
     ap.add_argument("--train-images", type=int, default=100, help="train images scored beside it (underfitting)")
     ap.add_argument("--score-only", action="store_true",
                     help="train nothing: score the finished runs of --variants in --work, and --runs")
+    ap.add_argument("--summarize", nargs="+", metavar="JSON", default=None,
+                    help="train nothing: the table and verdicts (training.search) of these results files, "
+                         "one seed per file and variant, against --control; written to --out")
+    ap.add_argument("--control", default="r3-control", help="the control variant of --summarize")
     args = ap.parse_args(argv)
+    if args.summarize:
+        return summarize_main(args.summarize, args.control, Path(args.out), argv)
     if args.score_only and not (args.work and args.score_data):
         print("error: --score-only needs --work (the runs) and --score-data", file=sys.stderr)
         return 2

@@ -11,7 +11,7 @@ import json
 from pathlib import Path
 
 from adapgrasp_lite.util import fileio
-from adapgrasp_lite.models.schedule import SCHEDULE_KEYS
+from adapgrasp_lite.models.schedule import SCHEDULE_KEYS, schedule_error
 
 MODELS = ("adapgrasp", "ggcnn", "grcnn", "tfgrasp")
 # How tables, figures and pages name each model (the paper's names; -M: with FGW and GAW heads).
@@ -164,6 +164,9 @@ def _check_values(model: str, config: dict, source) -> None:
             what = f"a list of {len(base[k])} positive numbers"
         if what is not None:
             raise ValueError(f"{source}: the field {k!r} must be {what}, got {str(v)[:40]}")
+    bad = schedule_error(config)   # the warm-up and EMA keys' ranges (ema_decay in [0, 1), ...)
+    if bad is not None:
+        raise ValueError(f"{source}: {bad}")
 
 
 def checked_config(model: str, config: dict, source: str = "the config") -> dict:

@@ -6,10 +6,13 @@ A detector is a `torch.nn.Module` with a JSON-able `config` dict, `loss(images, 
 
     train(model="adapgrasp", data=DIR, out=RUN, config="cpu", profile="book") -> RUN/checkpoint.pt
 
-writes `RUN/log.jsonl` (one line per epoch: each loss, lr, epoch time, images/s and the
+writes `RUN/log.jsonl` (one line per epoch: each loss, lr, epoch time, images/s, the share of
+steps whose gradient norm exceeded `clip` ("clip_share") and the
 validation metrics of `evaluate.evaluate`), an atomic `RUN/checkpoint.pt` after every epoch and
 model-only snapshots `RUN/checkpoint_epochNN.pt` at 20/40/60/80/100% of the epochs (the Table III
 ablation). Checkpoints hold tensors and plain data only and load with `weights_only=True`.
+With a weight EMA (`Schedule.ema_decay`, `training.ema`) validation, the snapshots and every
+checkpoint's "model" are the EMA's weights; checkpoint.pt also keeps the raw ones ("model_raw").
 
 Determinism: the data order (DistributedSampler, seeded by seed and epoch), the flips (the
 dataset's, seeded by seed, epoch and index) and every RNG used inside an epoch are seeded from
@@ -22,7 +25,6 @@ one place; the checkpoint format is `models.checkpoint`, the recipe `models.sche
 """
 from __future__ import annotations
 
-import dataclasses
 import json
 import random
 import re
@@ -49,6 +51,7 @@ from adapgrasp_lite.models.checkpoint import (
 from adapgrasp_lite.models.registry import build_detector, resolve_config, with_dn
 from adapgrasp_lite.models.schedule import Schedule, schedule_for
 from adapgrasp_lite.data import dataset_json
+from adapgrasp_lite.training import ema as _ema
 from adapgrasp_lite.training.distributed import LossModule as _LossModule, barrier as _barrier, setup as _dist_setup
 
 # The loss of each of the first STEP_LOSSES optimiser steps is kept in the first log row
@@ -184,10 +187,13 @@ def _param_groups(detector, sched: Schedule):
     return groups
 
 
-def _set_lr(opt, sched: Schedule, epoch: int, epochs: int) -> None:
+def _set_lr(opt, sched: Schedule, epoch: int, epochs: int, step: int = 0) -> None:
+    """Set every group's lr for 0-based `epoch` and 0-based optimiser step `step` of the run:
+    base lr x the step decay x the linear warm-up (`Schedule.warmup_factor`, 1 when it is off)."""
     # A hand-written step rule instead of MultiStepLR: its state holds a collections.Counter,
-    # which weights_only loading refuses; the rule is one line and its state is the epoch.
-    f = sched.lr_factor(epoch, epochs)
+    # which weights_only loading refuses; the rule is one line and its state is the epoch (and
+    # the step, start_epoch x steps per epoch on a resume).
+    f = sched.lr_factor(epoch, epochs) * sched.warmup_factor(step)
     for g in opt.param_groups:
         g["lr"] = (sched.lr_backbone if g.get("name") == "backbone" else sched.lr) * f
 
@@ -215,7 +221,7 @@ def run_settings(model: str, data, config="cpu", profile: str = "book", epochs: 
 
     return _jsonable({
         "model": model, "config": cfg, "preset": preset, "profile": profile, "epochs": epochs,
-        "seed": seed, "dn": dn, "fgw_gaw": fgw_gaw, "schedule": dataclasses.asdict(sched),
+        "seed": seed, "dn": dn, "fgw_gaw": fgw_gaw, "schedule": sched.recorded(),
         "dataset": dataset_json.dataset_settings(data), "world_size": world, "hflip": True,
     })
 
@@ -445,10 +451,24 @@ def _train(model, data: Path, out: Path, settings: dict, resume, progress, eval_
             detector = build_detector(model, cfg)
     else:
         detector = build_detector(model, cfg)
+    ema = None
     if ck is not None:
         check_resume_state(ck, final)
-        detector = detector_from_checkpoint(ck, final)
+        if sched.ema_decay > 0:   # "model" holds the EMA's weights, "model_raw" the trained ones
+            if not isinstance(ck.get("model_raw"), dict) or not isinstance(ck.get("ema"), dict):
+                raise damaged_resume_state(final, KeyError("model_raw / ema (the run keeps a weight EMA)"))
+            ema = _ema.WeightEMA(detector_from_checkpoint(ck, final), sched)
+            try:
+                ema.load(ema.module.state_dict(), ck["ema"])
+            except (KeyError, ValueError, TypeError) as e:
+                raise damaged_resume_state(final, e) from None
+            detector = detector_from_checkpoint({**ck, "model": ck["model_raw"]}, final)
+        else:
+            detector = detector_from_checkpoint(ck, final)
     detector.to(device, dtype)
+    if sched.ema_decay > 0:
+        ema = _ema.WeightEMA(detector, sched) if ema is None else ema
+        ema.module.to(device, dtype)
     opt = torch.optim.AdamW(_param_groups(detector, sched), lr=sched.lr, weight_decay=sched.weight_decay)
     if ck is not None:
         try:
@@ -477,25 +497,29 @@ def _train(model, data: Path, out: Path, settings: dict, resume, progress, eval_
                desc=f"train {model}", unit="batch", file=sys.stderr, dynamic_ncols=True, mininterval=1.0)
     try:
         return _epochs(model, data, out, settings, detector, opt, sched, train_set, sampler, loader, net, bar,
-                       start_epoch, history, input_size, rank, world, device, eval_every, max_steps)
+                       start_epoch, history, input_size, rank, world, device, eval_every, max_steps, ema)
     finally:
         bar.close()   # before any error line, so that the line is not drawn over
 
 
 def _epochs(model, data, out, settings, detector, opt, sched, train_set, sampler, loader, net, bar, start_epoch,
-            history, input_size, rank, world, device, eval_every, max_steps):
-    """The epoch loop of `_train` (see `train`)."""
+            history, input_size, rank, world, device, eval_every, max_steps, ema=None):
+    """The epoch loop of `_train` (see `train`). With a weight EMA (`ema`, a `training.ema.WeightEMA`)
+    validation, the snapshots and the checkpoint's "model" are the EMA's weights; checkpoint.pt
+    also keeps the raw ones ("model_raw") and the EMA's state ("ema") for a resume."""
     epochs, seed = settings["epochs"], settings["seed"]
     final = out / "checkpoint.pt"
     snaps = snapshot_epochs(epochs)
     detector_dtype = next(detector.parameters()).dtype   # float32; float64 in a float64 replay
+    global_step = start_epoch * len(loader)   # every epoch runs len(loader) steps: exact on a resume
     for epoch in range(start_epoch, epochs):
         _seed_epoch(seed, epoch, rank)
         sampler.set_epoch(epoch)
         train_set.set_epoch(epoch)
-        _set_lr(opt, sched, epoch, epochs)
+        _set_lr(opt, sched, epoch, epochs, global_step)
         detector.train()
         sums, n_seen, t0 = {}, 0, time.perf_counter()
+        n_steps, n_clipped = 0, 0
         step_losses = [] if epoch == 0 else None
         for step, (images, targets) in enumerate(loader):
             if max_steps is not None and step >= max_steps:
@@ -507,9 +531,15 @@ def _epochs(model, data, out, settings, detector, opt, sched, train_set, sampler
                 raise FloatingPointError(f"epoch {epoch + 1}: the loss is {loss.item()} (not finite); lower the lr")
             opt.zero_grad(set_to_none=True)
             loss.backward()
-            if sched.clip > 0:
-                torch.nn.utils.clip_grad_norm_(detector.parameters(), sched.clip)
+            if sched.warmup_steps > 0:
+                _set_lr(opt, sched, epoch, epochs, global_step)
+            if sched.clip > 0:   # the total norm before clipping: count the steps it clips
+                n_clipped += int(float(torch.nn.utils.clip_grad_norm_(detector.parameters(), sched.clip)) > sched.clip)
             opt.step()
+            if ema is not None:
+                ema.update(detector)
+            global_step += 1
+            n_steps += 1
             if step_losses is not None and len(step_losses) < STEP_LOSSES:
                 step_losses.append(float(loss.detach()))
             b = images.shape[0]
@@ -529,16 +559,20 @@ def _epochs(model, data, out, settings, detector, opt, sched, train_set, sampler
                **{k: v / max(n_seen, 1) for k, v in sorted(sums.items())},
                "epoch_time_s": round(dt, 3), "images_per_s": round(n_seen / dt, 2) if dt > 0 else None,
                "images": n_seen}
+        if sched.clip > 0:   # share of this epoch's steps whose gradient norm exceeded `clip`
+            row["clip_share"] = round(n_clipped / max(n_steps, 1), 4)
         if step_losses is not None:
             row["step_losses"] = step_losses
         if max_steps is not None:
             return row
         if rank == 0:
             if eval_every and ((epoch + 1) % eval_every == 0 or epoch + 1 == epochs):
-                row["val"] = _val_metrics(detector, data, input_size)
+                row["val"] = _val_metrics(detector if ema is None else ema.module, data, input_size)
             history.append(_jsonable(row))
             rng = _rng_state()
-            state = {k: v.detach().cpu() for k, v in detector.state_dict().items()}
+            raw = {k: v.detach().cpu() for k, v in detector.state_dict().items()}
+            state = raw if ema is None else ema.weights()
+            extra = {} if ema is None else {"model_raw": raw, "ema": ema.state_dict()}
             if (epoch + 1) in snaps:
                 save_checkpoint(out / f"checkpoint_epoch{epoch + 1:02d}.pt", {
                     "format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "model_name": model,
@@ -547,9 +581,9 @@ def _epochs(model, data, out, settings, detector, opt, sched, train_set, sampler
             save_checkpoint(final, {
                 "format": CHECKPOINT_FORMAT, "version": CHECKPOINT_VERSION, "model_name": model,
                 "config": _jsonable(detector.config), "settings": settings, "epoch": epoch + 1,
-                "model": state, "optimizer": opt.state_dict(),
+                "model": state, **extra, "optimizer": opt.state_dict(),
                 "scheduler": {"rule": "step", "drop_epoch": sched.drop_epoch(epochs), "gamma": sched.gamma,
-                              "epoch": epoch + 1},
+                              "epoch": epoch + 1, "step": global_step, "warmup_steps": sched.warmup_steps},
                 "rng": rng, "history": history})
             fileio.write_text(out / "log.jsonl", "".join(json.dumps(r, sort_keys=True) + "\n" for r in history))
         _barrier(world)
