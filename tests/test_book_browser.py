@@ -13,6 +13,8 @@ DOM that Chromium dumps says what the reader saw. Checked page by page (`page_pr
   expected header;
 - no absolute path of the machine that built the book (the clone's folder, the home folder),
   no `pybullet build time` banner;
+- every figure has an alt text that says what it shows (not empty, not a file name: the cell's
+  `mystnb` image metadata, tests/test_figure_captions.py);
 - every figure loaded (a real image file, natural width > 0), is at least MIN_FIGURE_PX wide on
   the page and is not a thin strip of panels (height / width >= MIN_ASPECT); a chapter shows at
   least as many figures as its executed notebook has;
@@ -56,6 +58,7 @@ IMAGE_MAGIC = (b"\x89PNG\r\n\x1a\n", b"\xff\xd8\xff", b"GIF8", b"<svg", b"<?xml"
 MIN_FIGURE_PX = 300      # a figure narrower than this on the page is too small to read
 MIN_ASPECT = 0.24        # height / width below this: a strip of panels each too small to read
 RAW_TABLE = re.compile(r"\|\s*:?(-{3,}|—)")
+FILE_NAME = re.compile(r"^\S*\.(png|jpe?g|gif|svg|pdf)$", re.IGNORECASE)   # an alt text that is a file name
 REPORT_PAGE = "notebooks/12_reproduction_report"
 # Header cells that each chapter's results tables start with (one entry per expected table).
 EXPECTED_TABLES = {
@@ -318,6 +321,10 @@ def page_problems(p: PageParser, page: str, html_root: Path, page_url: str, serv
         bad.append("shows pybullet's 'pybullet build time' banner")
     for im in p.images:
         src = im.get("src", "")
+        alt = (im.get("alt") or "").strip()
+        if not alt or FILE_NAME.match(alt) or alt == Path(unquote(urlparse(src).path)).name:
+            bad.append(f"image {src} has no alt text that says what it shows (alt {alt!r}): give its cell "
+                       f"mystnb figure/image metadata")
         target = urlparse(urljoin(page_url, src))
         if target.netloc != host:
             bad.append(f"image {src} is not served by the book")
@@ -435,7 +442,8 @@ def test_page_checks_catch_the_old_defects(tmp_path):
                               server_url=server, forbidden_paths=["/home/builder/clone"])
     good_img = [("notebooks/fig.png", _png(800, 400))]
     exercises = "<section><h2>Exercises<a class='headerlink'>#</a></h2><ol><li>x</li></ol></section>"
-    good = _page("<p>Text.</p><img src='fig.png' data-rendered-width='800' data-rendered-height='400' "
+    good = _page("<p>Text.</p><img src='fig.png' alt='A plot of GP against epoch' data-rendered-width='800' "
+                 "data-rendered-height='400' "
                  "data-natural-width='1600'><table><thead><tr><th>Method</th><th>GP (%) paper</th></tr></thead>"
                  "<tbody><tr><td>a</td><td>1</td></tr></tbody></table>" + exercises, tmp_path, good_img)
     assert check(good, expected_tables=[("Method", "GP (%) paper")]) == []
@@ -457,6 +465,10 @@ def test_page_checks_catch_the_old_defects(tmp_path):
                         "data-client-width='790' data-overflow-text='profile: book | Profile(...)'>x</pre></div>",
                         "scrolls sideways"),
         "no exercises": ("<section><h2>Summary</h2></section>", "no 'Exercises' section"),
+        "alt is the file name": ("<img src='../_images/3f2a.png' alt='../_images/3f2a.png' data-rendered-width='800' "
+                                 "data-rendered-height='400' data-natural-width='1600'>", "no alt text"),
+        "no alt": ("<img src='fig.png' data-rendered-width='800' data-rendered-height='400' "
+                   "data-natural-width='1600'>", "no alt text"),
     }
     for name, (body, expect) in cases.items():
         body = body if name == "no exercises" else body + exercises

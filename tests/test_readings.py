@@ -254,7 +254,11 @@ def test_banana_blames_the_squeeze_only_below_the_held_range():
     placed = readings.banana(held + [_trial(3, "unstable", 3.5, "slipped 5.9 cm")])
     assert "Of 3 trials, 2 lifted and held" in loose
     assert "too little squeeze" in loose and "not the squeeze" not in loose
-    assert "not the squeeze" in placed and "too little squeeze" not in placed
+    assert "does not explain it" in placed and "too little squeeze" not in placed
+    edge = readings.banana(held + [_trial(3, "unstable", 2.9, "slipped 5.9 cm")])   # just under the weakest hold
+    assert "at the edge of" in edge and "too little squeeze" not in edge
+    above = readings.banana(held + [_trial(3, "unstable", 5.0, "turned 15 deg")])
+    assert "above every trial that held: not the squeeze" in above
     walk = {"outcome": "damaged", "reason": "peak force", "peak_force": 13.6, "damage_force": 12.0, "slip": 0.02,
             "rotation": 3.0}
     text = readings.banana([], walk)

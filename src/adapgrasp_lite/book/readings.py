@@ -344,12 +344,15 @@ def _limit_word(value: float, limit: float) -> str:
     return "above" if value > limit else "below" if value < limit else "at"
 
 
+LOOSE = 0.8   # a failed grasp holding with less than this share of the weakest hold that held: too loose
+
+
 def banana(trials: list, walkthrough: dict | None = None) -> str:
     """Chapter 09's reading of its banana grasps: the walk-through's outcome against each limit
     that decides it (`walkthrough`: a `sim.TrialResult.to_dict()`), then, over `trials` (trial
     records as `adapgrasp_trials.run_trial` returns and Table V stores them), which failed and
     why: each slip or drop's hold force against the range of the trials that held (too little
-    squeeze where it lies below them)."""
+    squeeze where it lies well below them: under LOOSE times the weakest)."""
     from adapgrasp_lite.sim import physics as sim
 
     out = []
@@ -375,9 +378,10 @@ def banana(trials: list, walkthrough: dict | None = None) -> str:
         f = r["sim"]["hold_force"]
         s += f" Seed {r['seed']}: {r['outcome']}, {r['sim']['reason']}, gripping with {f:.2f} N"
         if held:
-            s += (", below every trial that held: too little squeeze, the predicted FGW left the banana loose."
-                  if f < lo else ", within the range of those that held: not the squeeze, so the place of the grasp "
-                  "(its distance from the centre of mass) decided it." if f <= hi else
+            s += (", well below every trial that held: too little squeeze, the predicted FGW left the banana loose."
+                  if f < LOOSE * lo else
+                  ", within (or at the edge of) the range of those that held: the squeeze alone does not explain "
+                  "it, so the place of the grasp (its distance from the centre of mass) decided it." if f <= hi else
                   ", above every trial that held: not the squeeze, so the place of the grasp decided it.")
         else:
             s += "."
