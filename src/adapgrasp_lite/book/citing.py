@@ -244,12 +244,15 @@ def provenance_line(data: dict, rel: str) -> str:
             f"{fp.describe(file_fingerprint(data))}")
 
 
-def cite(rel: str, new: dict, reader, old: dict | None = None, profile: str = "book") -> tuple[dict, str]:
+def cite(rel: str, new: dict, reader, old: dict | None = None, profile: str = "book",
+         reused: str | None = None) -> tuple[dict, str]:
     """(the results to show, the lines to show under the table) for `new`, regenerated here as `rel`.
 
     The committed file (`old`, default git HEAD's) where the rebuild matches it exactly or within
     its intervals on another fingerprint; `new` where nothing is committed or the committed file
     is stale on its own fingerprint. Raises CitationError on a rebuild beyond the intervals.
+    `reused`: `new` was not regenerated but reused (`training.reuse`): the line says so, with this
+    text, instead of "regenerated here".
     """
     old = committed(rel) if old is None else old
     if old is None:
@@ -259,6 +262,9 @@ def cite(rel: str, new: dict, reader, old: dict | None = None, profile: str = "b
         raise CitationError(f"{rel}: {c['line']}; the committed results cannot be cited for this code: "
                             f"regenerate them on the committed fingerprint and commit them")
     shown = new if c["status"] == STALE else old
+    if reused is not None:   # nothing was regenerated: say what stands for the rerun
+        line = f"{reused[0].upper()}{reused[1:]}" + ("" if c["status"] == EXACT else f"; this build's file: {c['line']}")
+        return shown, f"Cited: {provenance_line(old, rel)}. {line}."
     return shown, f"Cited: {provenance_line(old, rel)}. {c['line'][0].upper()}{c['line'][1:]}."
 
 
@@ -275,13 +281,14 @@ def _written(rel: str):
     return data if isinstance(data, dict) else None
 
 
-def cite_written(rel: str, reader, payload: dict | None = None, profile: str = "book") -> tuple[dict, str]:
+def cite_written(rel: str, reader, payload: dict | None = None, profile: str = "book",
+                 reused: str | None = None) -> tuple[dict, str]:
     """`cite` for the file `rel` this build wrote (else `payload`, the in-memory result)."""
     new = _written(rel)
     new = payload if new is None else new
     if new is None:
         raise FileNotFoundError(f"{rel} does not exist: nothing to cite")
-    return cite(rel, new, reader, profile=profile)
+    return cite(rel, new, reader, profile=profile, reused=reused)
 
 
 NOT_YET = " (not committed yet: these are this build's numbers)"
@@ -310,11 +317,12 @@ def cited(payload: dict, reader, rel: str | None = None, markdown=None, profile:
     """What a chapter shows of a result it just made or loaded (`payload`, written as `rel`, default
     its "results_file"): `cite_written`'s choice, re-rendered with `markdown(shown)` into "markdown"
     where given, and "citation", the line to print under the table. A payload never written
-    (smoke chapters) is shown as it is, with the line saying so."""
+    (smoke chapters) is shown as it is, with the line saying so. A payload with "reused" (a file
+    a chapter reused instead of rerunning it, `training.reuse`) is cited with that line."""
     rel = rel or payload.get("results_file")
     if rel is None:
         return {**payload, "citation": "not written: this build's numbers"}
-    shown, line = cite_written(rel, reader, payload, profile)
+    shown, line = cite_written(rel, reader, payload, profile, reused=payload.get("reused"))
     shown = dict(shown)
     if markdown is not None:
         shown["markdown"] = markdown(shown)

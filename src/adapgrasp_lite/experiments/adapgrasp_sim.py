@@ -379,7 +379,7 @@ def checkpoint_info(path: str) -> dict:
 
 def run_named(name: str, profile: str, model: str | None = None, trials: int | None = None, workers: int = 2,
               progress: bool = True, categories=None, write: bool = True, baseline: str | None = None,
-              tag: str = "") -> dict:
+              tag: str = "", reuse: bool = False) -> dict:
     """Run experiment `name` (table4 | table5 | fig5 | fig6) as `adapgrasp sim NAME` does and
     return its payload; with `write`, also results/<profile>/<name>.json (provenance) and .md.
 
@@ -388,7 +388,12 @@ def run_named(name: str, profile: str, model: str | None = None, trials: int | N
     the control, a suffix naming the checkpoint for --model.
     `baseline` overrides the "without FGW & GAW" checkpoint of Table V and Fig. 6 (default: the
     profile's model trained without them); `tag` is appended to the results file name.
+    `reuse` (with `write`, all categories): return the existing results file instead of running,
+    where a rerun here would write the same bits (`training.reuse.refusal`: its recorded inputs
+    are this build's), with "reused" (the line to show); a run then has "not_reused" (why not).
     """
+    from adapgrasp_lite.training import reuse as results_reuse
+
     if name not in ("table4", "table5", "fig5", "fig6"):
         raise ValueError(f"unknown AdapGrasp experiment {name!r}; choose table4, table5, fig5 or fig6")
     cpu_dispatch.require_portable(f"adapgrasp sim {name}")
@@ -401,6 +406,26 @@ def run_named(name: str, profile: str, model: str | None = None, trials: int | N
     models = resolve_models(profile, model, need_without=need, progress=progress)
     if baseline is not None:
         models["without"] = str(baseline)
+    cmd = f"adapgrasp sim {name} --profile {profile} --trials {n} --workers {workers}"
+    if model is not None:
+        cmd += f" --model {model}"
+    if baseline is not None:   # not a CLI option: name the library call that made the file
+        cmd = (f"python -c \"from adapgrasp_lite.experiments import adapgrasp_sim as experiments; experiments.run_named({name!r}, {profile!r}, "
+               f"model={model!r}, baseline={str(baseline)!r}, trials={n}, workers={workers}, tag={tag!r})\"")
+    fname = name + model_suffix(model) + tag   # a run of another model never overwrites the profile's
+    source, not_reused = results_reuse.source_digest(), None   # the code that runs: its digest now
+    if reuse and write:
+        stored = results_dir(profile) / f"{fname}.json"
+        not_reused = f"{stored.name} does not exist" if categories is None else "a run of some categories only"
+        if stored.exists() and categories is None:
+            old = json.loads(stored.read_text())
+            ckpts = [v for v in models.values() if v not in (None, ORACLE)]
+            not_reused = ("it holds some categories only" if old.get("categories") is not None
+                          else results_reuse.refusal(old, profile, cmd, ckpts))
+            if not_reused is None:
+                md = {"table5": table5_markdown, "table4": table4_markdown}.get(name, figure_markdown)(old)
+                return {**old, "results_file": artifacts.project_relative(stored), "markdown": md,
+                        "reused": results_reuse.describe(old)}
     if name == "table5":
         payload = table5(models, n, workers, seed=prof.seed, categories=categories, progress=progress)
         md = table5_markdown(payload)
@@ -411,23 +436,18 @@ def run_named(name: str, profile: str, model: str | None = None, trials: int | N
         f = (fig5(models["with"], n, workers, seed=prof.seed, progress=progress) if name == "fig5"
              else fig6(models, n, workers, seed=prof.seed, progress=progress))
         payload, md = f, figure_markdown(f)
-    cmd = f"adapgrasp sim {name} --profile {profile} --trials {n} --workers {workers}"
-    if model is not None:
-        cmd += f" --model {model}"
-    if baseline is not None:   # not a CLI option: name the library call that made the file
-        cmd = (f"python -c \"from adapgrasp_lite.experiments import adapgrasp_sim as experiments; experiments.run_named({name!r}, {profile!r}, "
-               f"model={model!r}, baseline={str(baseline)!r}, trials={n}, workers={workers}, tag={tag!r})\"")
     data = artifacts.dataset_dir(profile)
     meta = {"models": models, "model_info": {k: checkpoint_info(v) for k, v in models.items() if v is not None},
             "trials_per_cell": n, "categories": None if categories is None else list(categories),
             "force_threshold_N": force_threshold(), "threshold": DEFAULT_THRESHOLD, "relative": RELATIVE,
             "top_k": TOP_K,
             "provenance": results.provenance(cmd, profile, [prof.seed], data_dir=data if data.exists() else None,
-                                               started=t0)}
+                                               started=t0, source=source)}
     payload.update(meta)
+    if not_reused is not None:
+        payload["not_reused"] = not_reused
     if write:
         slim = {**payload, "trials": [_slim(r) for r in payload["trials"]]}
-        fname = name + model_suffix(model) + tag   # a run of another model never overwrites the profile's
         payload["results_file"] = artifacts.project_relative(write_results(fname, profile, slim, md))
     payload["markdown"] = md
     return payload

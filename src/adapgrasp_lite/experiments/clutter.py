@@ -387,11 +387,12 @@ def results_path(name: str, profile: str) -> Path:
     return artifacts.home() / "results" / profile / f"{name}.json"
 
 
-def _write(name: str, profile: str, table: dict, markdown: str, command: str, seeds, started: float) -> Path:
+def _write(name: str, profile: str, table: dict, markdown: str, command: str, seeds, started: float,
+           source: str | None = None) -> Path:
     from adapgrasp_lite.training import results
 
     table = dict(table)
-    table["provenance"] = results.provenance(command, profile, seeds, started=started)
+    table["provenance"] = results.provenance(command, profile, seeds, started=started, source=source)
     return results.write(results_path(name, profile), table, markdown + "\n")
 
 
@@ -408,12 +409,14 @@ def run_table1(profile: str, checkpoints: dict | None = None, scenes: int | None
     """Table I with provenance, written to results/<profile>/safety_table1<suffix>.json (+ .md).
     checkpoints: {name: detector spec} (None: the profile's trained detectors and the reference);
     `suffix` names the model of a run with other detectors (`experiments.model_suffix`)."""
+    from adapgrasp_lite.training import reuse
+
     cpu_dispatch.require_portable("adapgrasp sim safety-table1")
-    started = time.time()
+    started, source = time.time(), reuse.source_digest()   # the code that runs: its digest now
     cmd = _command("table1", profile, checkpoints, scenes, command)
     checkpoints = profile_detectors(profile) if checkpoints is None else checkpoints
     t = table1(checkpoints, profile, scenes, workers, progress)
-    _write("safety_table1" + suffix, profile, t, table1_markdown(t), cmd, t["seeds"], started)
+    _write("safety_table1" + suffix, profile, t, table1_markdown(t), cmd, t["seeds"], started, source)
     return json.loads(results_path("safety_table1" + suffix, profile).read_text())
 
 
@@ -421,30 +424,42 @@ def run_table2(profile: str, checkpoints: dict | None = None, scenarios: int | N
                progress: bool = True, command: str | None = None, suffix: str = "") -> dict:
     """Table II and the marker-robustness sweep with provenance: results/<profile>/safety_table2<suffix>.json
     (+ .md); `suffix` as in `run_table1`."""
+    from adapgrasp_lite.training import reuse
+
     cpu_dispatch.require_portable("adapgrasp sim safety-table2")
-    started = time.time()
+    started, source = time.time(), reuse.source_digest()
     cmd = _command("table2", profile, checkpoints, scenarios, command)
     checkpoints = profile_detectors(profile) if checkpoints is None else checkpoints
     t = table2(checkpoints, profile, scenarios, workers, progress)
     t["robustness"] = marker_robustness(reps=profiles.get(profile).safety["robust_reps"])
-    _write("safety_table2" + suffix, profile, t, table2_markdown(t), cmd, t["seeds"], started)
+    _write("safety_table2" + suffix, profile, t, table2_markdown(t), cmd, t["seeds"], started, source)
     return json.loads(results_path("safety_table2" + suffix, profile).read_text())
 
 
 def load_or_run(name: str, profile: str, **kw) -> dict:
-    """The stored results/<profile>/<name>.json when it exists and was made by the same code
-    (same git commit, clean tree), else run it now."""
-    from adapgrasp_lite.training import artifacts
+    """The stored results/<profile>/<name>.json where a rerun here would write the same bits, else
+    run it now (and write it).
 
+    Reused exactly when the file's recorded inputs are this build's (`training.reuse.refusal`: the
+    library's source, the SHA-256 of the profile's checkpoints, profile, command, numeric stack and
+    physics fingerprint); only for the default run (the profile's detectors, all scenes, the
+    command `adapgrasp sim <name> --profile <profile>`), which is what the CLI writes there. The
+    returned dict has "reused" (the line to show, `reuse.describe`) when it was not run; a run's has
+    "not_reused", the reason (`refusal`'s line)."""
+    from adapgrasp_lite.training import reuse
+
+    default = not any(kw.get(k) for k in ("checkpoints", "scenes", "scenarios", "suffix", "command"))
+    command = f"adapgrasp sim {name.replace('_', '-')} --profile {profile}"
     path = results_path(name, profile)
-    if path.exists():
+    why = "it is not the default run" if not default else f"{path.name} does not exist"
+    if default and path.exists():
         t = json.loads(path.read_text())
-        commit = t.get("provenance", {}).get("git_commit", "")
-        if commit == artifacts.git_commit() and not commit.endswith("-dirty") and commit != "unknown":
-            return t
+        why = reuse.refusal(t, profile, command, profile_checkpoints(profile).values())
+        if why is None:
+            return {**t, "reused": reuse.describe(t)}
     if kw.get("checkpoints") is None:  # the defaults are what the CLI runs without --model
-        kw.setdefault("command", f"adapgrasp sim {name.replace('_', '-')} --profile {profile}")
-    return (run_table1 if name == "safety_table1" else run_table2)(profile, **kw)
+        kw.setdefault("command", command)
+    return {**(run_table1 if name == "safety_table1" else run_table2)(profile, **kw), "not_reused": why}
 
 
 def _main(args, which: str) -> int:

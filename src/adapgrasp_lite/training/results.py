@@ -10,6 +10,9 @@ whichever experiment made it:
 - `provenance["fingerprint"]` is the physics fingerprint of the machine that made the file
   (`sim.fingerprint`: hashes of a canonical PyBullet run, frame and numpy probe), so that a rerun
   elsewhere knows whether to expect the same bits (`tests/test_results.py`);
+- `provenance["inputs"]` is everything that decides the file, with its digest (`training.reuse`:
+  the library's source, the checkpoints' SHA-256, profile, command, numeric stack, fingerprint), so
+  that a chapter reuses a file exactly when a rerun here would write the same bits;
 - the JSON and its Markdown rendering are written atomically (`fileio`).
 """
 from __future__ import annotations
@@ -25,9 +28,13 @@ from adapgrasp_lite.data import dataset_json
 CHECKPOINT_SUFFIX = ".pt"
 
 
-def provenance(command: str, profile: str, seeds, data_dir=None, started: float | None = None) -> dict:
-    """The block every results/*.json carries: how to regenerate each figure in it."""
-    return {
+def provenance(command: str, profile: str, seeds, data_dir=None, started: float | None = None,
+               source: str | None = None) -> dict:
+    """The block every results/*.json carries: how to regenerate each figure in it. `source`: the
+    library's source digest when the run started (`reuse.source_digest()`); `write` records it in
+    the inputs (default: the digest when the file is written)."""
+    extra = {} if source is None else {"source_digest": source}
+    return {**extra,
         "command": command,
         "profile": profile,
         "seeds": list(seeds) if not isinstance(seeds, int) else [seeds],
@@ -95,8 +102,9 @@ def write(json_path, payload: dict, markdown: str) -> Path:
 
     Args:
         json_path: the `.json` file to write; the Markdown goes to the same name with `.md`.
-        payload: a JSON-serialisable dict; its "provenance" block (if any) gains "checkpoints" and
-            "fingerprint" (this machine's `sim.fingerprint.fingerprint()`).
+        payload: a JSON-serialisable dict; its "provenance" block (if any) gains "checkpoints",
+            "fingerprint" (this machine's `sim.fingerprint.fingerprint()`) and "inputs"
+            (`reuse.record`; a "source_digest" from `provenance(source=...)` moves into it).
         markdown: the human-readable rendering.
     Returns:
         `json_path` as a Path.
@@ -106,8 +114,13 @@ def write(json_path, payload: dict, markdown: str) -> Path:
     if isinstance(data.get("provenance"), dict):
         from adapgrasp_lite.sim import fingerprint
 
-        data["provenance"]["checkpoints"] = checkpoint_digests(data)
-        data["provenance"]["fingerprint"] = fingerprint.fingerprint()
+        from adapgrasp_lite.training import reuse
+
+        prov = data["provenance"]
+        prov["checkpoints"] = checkpoint_digests(data)
+        prov["fingerprint"] = fingerprint.fingerprint()
+        prov["inputs"] = reuse.record(prov.get("profile"), prov.get("command"), prov["checkpoints"],
+                                      source=prov.pop("source_digest", None))
     fileio.write_json(json_path, data)
     fileio.write_text(json_path.with_suffix(".md"), markdown)
     return json_path
