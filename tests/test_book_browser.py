@@ -371,19 +371,42 @@ def report_problems(p: PageParser, report: dict) -> list[str]:
     return bad
 
 
-def _load_page(page, server, profile_dir):
-    html_file = HTML / f"{page}.html"
-    assert html_file.exists(), f"{page}: {html_file} was not built"
-    url = urljoin(server, f"{page}.html")
+def screenshot_path(page) -> Path:
+    return SCREENSHOTS / (page.replace("/", "__") + ".png")
+
+
+@pytest.fixture(scope="module")
+def rendered(server, profile_dir):
+    """page -> (the DOM Chromium dumped, the screenshot it took): one Chromium run per page, which
+    loads the page once and writes both after the same virtual-time budget (two runs per page
+    cost about 7 s each on two cores); both tests of a page read that run."""
+    cache = {}
+
+    def render(page):
+        if page not in cache:
+            html_file = HTML / f"{page}.html"
+            assert html_file.exists(), f"{page}: {html_file} was not built"
+            SCREENSHOTS.mkdir(parents=True, exist_ok=True)
+            shot = screenshot_path(page)
+            shot.unlink(missing_ok=True)   # the check reads this run's file, never an older one
+            dom = chromium(profile_dir, "--virtual-time-budget=8000", "--dump-dom", f"--screenshot={shot}",
+                           urljoin(server, f"{page}.html"))
+            cache[page] = (dom, shot)
+        return cache[page]
+
+    return render
+
+
+def _load_page(page, server, rendered):
     p = PageParser()
-    p.feed(chromium(profile_dir, "--virtual-time-budget=8000", "--dump-dom", url))
-    return p, url
+    p.feed(rendered(page)[0])
+    return p, urljoin(server, f"{page}.html")
 
 
 @pytest.mark.slow
 @pytest.mark.parametrize("page", PAGES)
-def test_page_reads_as_a_reader_sees_it(page, server, profile_dir):
-    p, url = _load_page(page, server, profile_dir)
+def test_page_reads_as_a_reader_sees_it(page, server, rendered):
+    p, url = _load_page(page, server, rendered)
     assert p.measured, f"{page}: the measuring script did not run (page never finished loading?)"
     problems = page_problems(p, page, HTML, url, server, machine_paths(), EXPECTED_TABLES.get(page, ()),
                              figure_outputs(page))
@@ -400,12 +423,11 @@ def test_page_reads_as_a_reader_sees_it(page, server, profile_dir):
 
 @pytest.mark.slow
 @pytest.mark.parametrize("page", PAGES)
-def test_screenshot_is_a_non_blank_png(page, server, profile_dir):
+def test_screenshot_is_a_non_blank_png(page, rendered):
     import cv2
 
-    SCREENSHOTS.mkdir(parents=True, exist_ok=True)
-    shot = SCREENSHOTS / (page.replace("/", "__") + ".png")
-    chromium(profile_dir, "--virtual-time-budget=8000", f"--screenshot={shot}", urljoin(server, f"{page}.html"))
+    _, shot = rendered(page)
+    assert shot.is_file(), f"{page}: Chromium wrote no screenshot"
     assert shot.read_bytes()[:8] == IMAGE_MAGIC[0], "screenshot is not a PNG"
     img = cv2.imread(str(shot), cv2.IMREAD_COLOR)
     assert img is not None and img.shape[:2] == (WINDOW[1], WINDOW[0])
