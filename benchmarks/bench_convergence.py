@@ -9,10 +9,11 @@ Each variant is a recipe: a model, its preset, config overrides and schedule ove
 (`VARIANTS`). The variants train side by side, one single-thread process each (`--jobs`), with
 `train.train` and its per-epoch val evaluation; the curve of a variant is read from its
 `log.jsonl`. `--runs` adds finished run folders (the shipped book runs) as curves without
-training them. Every point: epoch, images seen, optimiser steps, CPU-seconds (epoch wall time x
-threads, val evaluation excluded), loss and the val metrics at score >= 0.5. The JSON carries a
-provenance block (command, dataset, commit, date). The ratios that matter are between variants
-of the same run: every variant of one call trains on the same machine under the same load.
+training them. Every point: epoch, images seen, optimiser steps, CPU-seconds (the training
+process's CPU time, `train.epoch_cpu_s`: other work on the machine does not inflate it; val
+evaluation excluded), loss and the val metrics at score >= 0.5. The JSON carries a provenance
+block (command, dataset, commit, date). The ratios that matter are between variants measured on
+the same machine.
 
 `--score-data DIR` scores every snapshot of each variant (and of `--runs`) threshold-free with
 `evaluate.recipe_scores` on DIR's `--score-split` splits together (the search set: the val, test
@@ -106,7 +107,7 @@ def score_run(run: Path, score_data: Path, splits, train_images: int, data: Path
     cpu = {p["epoch"]: p["cpu_s"] for p in train.learning_curve(run)}
     cum, t = {}, 0.0
     for row in train.read_log(run):
-        t += float(row.get("epoch_time_s", 0.0))
+        t += train.epoch_cpu_s(row)
         cum[row["epoch"]] = round(t, 1)
     files = sorted(run.glob("checkpoint_epoch*.pt")) + [run / "checkpoint.pt"]
     points, seen = [], set()

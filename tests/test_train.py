@@ -140,7 +140,7 @@ def test_log_and_checkpoint_contents(tiny, tmp_path):
     rows = train.read_log(tmp_path / "run")
     assert [r["epoch"] for r in rows] == [1, 2, 3]
     for r in rows:
-        for key in ("loss", "loss_l1", "loss_cls", "lr", "epoch_time_s", "images_per_s", "val"):
+        for key in ("loss", "loss_l1", "loss_cls", "lr", "epoch_time_s", "cpu_time_s", "images_per_s", "val"):
             assert key in r, key
         assert set(evaluate.METRIC_KEYS) <= set(r["val"])
     # lr x0.1 after round(0.4 * 3) = 1 epoch
@@ -418,5 +418,9 @@ def test_learning_curve_counts_images_steps_and_cpu_time(tiny, tmp_path):
     assert [p["epoch"] for p in pts] == [1, 2, 3]
     assert [p["images_seen"] for p in pts] == [n, 2 * n, 3 * n]
     assert pts[-1]["steps"] == 3 * -(-pts[0]["images_seen"] // batch)
-    assert pts[-1]["cpu_s"] == pytest.approx(2 * sum(r["epoch_time_s"] for r in rows), abs=0.11)
+    # CPU-seconds are the process's CPU time, not the wall time: at most the wall time x threads
+    assert pts[-1]["cpu_s"] == pytest.approx(sum(r["cpu_time_s"] for r in rows), abs=0.11)
+    assert 0 < pts[-1]["cpu_s"] <= 2 * sum(r["epoch_time_s"] for r in rows) + 0.11
+    legacy = [{k: v for k, v in r.items() if k != "cpu_time_s"} for r in rows]   # logs of earlier versions
+    assert sum(train.epoch_cpu_s(r, threads=2) for r in legacy) == pytest.approx(2 * sum(r["epoch_time_s"] for r in rows))
     assert pts[0]["gp"] == rows[0]["val"]["gp"] and pts[2]["loss"] == rows[2]["loss"]

@@ -518,7 +518,7 @@ def _epochs(model, data, out, settings, detector, opt, sched, train_set, sampler
         train_set.set_epoch(epoch)
         _set_lr(opt, sched, epoch, epochs, global_step)
         detector.train()
-        sums, n_seen, t0 = {}, 0, time.perf_counter()
+        sums, n_seen, t0, c0 = {}, 0, time.perf_counter(), time.process_time()
         n_steps, n_clipped = 0, 0
         step_losses = [] if epoch == 0 else None
         for step, (images, targets) in enumerate(loader):
@@ -553,12 +553,12 @@ def _epochs(model, data, out, settings, detector, opt, sched, train_set, sampler
             t = torch.tensor([sums[k] for k in keys] + [float(n_seen)], dtype=torch.float64, device=device)
             torch.distributed.all_reduce(t)
             sums, n_seen = dict(zip(keys, t[:-1].tolist())), int(t[-1].item())
-        dt = time.perf_counter() - t0
+        dt, cpu = time.perf_counter() - t0, time.process_time() - c0
         row = {"epoch": epoch + 1, "lr": opt.param_groups[0]["lr"],
                "lr_backbone": next((g["lr"] for g in opt.param_groups if g.get("name") == "backbone"), None),
                **{k: v / max(n_seen, 1) for k, v in sorted(sums.items())},
-               "epoch_time_s": round(dt, 3), "images_per_s": round(n_seen / dt, 2) if dt > 0 else None,
-               "images": n_seen}
+               "epoch_time_s": round(dt, 3), "cpu_time_s": round(cpu, 3),
+               "images_per_s": round(n_seen / dt, 2) if dt > 0 else None, "images": n_seen}
         if sched.clip > 0:   # share of this epoch's steps whose gradient norm exceeded `clip`
             row["clip_share"] = round(n_clipped / max(n_steps, 1), 4)
         if step_losses is not None:
@@ -605,13 +605,22 @@ def _val_metrics(detector, data, input_size) -> dict:
     return {k: res[k] for k in _evaluate.METRIC_KEYS if k in res}
 
 
+def epoch_cpu_s(row: dict, threads: int = 1) -> float:
+    """CPU-seconds one log row's epoch of training took in its process: "cpu_time_s" (the process's
+    CPU time, which load from other work on the machine does not inflate), or, in logs written
+    before it was recorded, the wall time "epoch_time_s" x `threads`."""
+    if row.get("cpu_time_s") is not None:
+        return float(row["cpu_time_s"])
+    return float(row.get("epoch_time_s", 0.0)) * threads
+
+
 def learning_curve(run, threads: int = 1) -> list[dict]:
     """The learning curve of a run folder: one point per epoch that has val metrics.
 
     Each point: epoch, images_seen (each row's "images", else the dataset's train count) and
     steps (optimiser steps, at the run's batch size) up to
-    the end of that epoch, cpu_s (the epochs' training wall time x `threads`; the val evaluation
-    is not counted), loss, and the val gp, recall, fw_mae, top1 (fractions; FW-MAE in pixels).
+    the end of that epoch, cpu_s (`epoch_cpu_s` summed: the val evaluation is not counted), loss,
+    and the val gp, recall, fw_mae, top1 (fractions; FW-MAE in pixels).
     """
     run = Path(run)
     s = load_checkpoint(run / "checkpoint.pt")["settings"]
@@ -619,7 +628,7 @@ def learning_curve(run, threads: int = 1) -> list[dict]:
     n_train = int(s["dataset"].get("counts", {}).get("splits", {}).get("train", {}).get("images", 0) or 0)
     points, cpu_s, seen, steps = [], 0.0, 0, 0
     for row in read_log(run):
-        cpu_s += float(row.get("epoch_time_s", 0.0)) * threads
+        cpu_s += epoch_cpu_s(row, threads)
         per_epoch = int(row.get("images") or n_train)
         seen += per_epoch
         steps += -(-per_epoch // batch)
