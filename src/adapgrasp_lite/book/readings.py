@@ -166,12 +166,13 @@ def fig6(f6: dict, oracle: dict | None = None) -> str:
         do = ci.rate_difference(oa["success"], oa["trials"], ob["success"], ob["trials"])
         vo = ci.verdict(do["lo"], do["hi"])
         po = _peaks(oracle)
-        softer = [o for o in objs if pk[(o, "with GAW")] < po[(o, "with GAW")]]
+        shared = [o for o in objs if (o, "with GAW") in po]   # a control of other objects compares none
+        softer = [o for o in shared if pk[(o, "with GAW")] < po[(o, "with GAW")]]
         s += (f" With the annotation as the detector: {oa['success']}/{oa['trials']} with GAW against "
               f"{ob['success']}/{ob['trials']} without: {DIRECTION[vo]}.")
         if vo == SUPPORTED and v != SUPPORTED:
             s += (f" So the figure's shortfall is the detector's: its grasps with GAW squeeze less than the "
-                  f"annotation's on {len(softer)} of {len(objs)} objects"
+                  f"annotation's on {len(softer)} of {len(shared)} objects"
                   + _pairs(softer, pk, "with GAW", po, "with GAW") + ".")
         elif vo != SUPPORTED:
             s += " The control does not show the paper's direction either: the physics or the annotation is at fault."
