@@ -129,6 +129,9 @@ def test_markdown_puts_the_paper_beside_ours():
     md = reproduce.to_markdown(res)
     assert "| GG-CNN-M | 63.19 | 50.00 ± 2.50 | – | n/a |" in md
     assert "`adapgrasp reproduce table2 --profile book --seeds 2`" in md
+    assert "GAW ceiling" not in md                    # no ceiling measured (a dataset without scene files)
+    res["gaw_ceiling"] = {"gp": 0.8947, "n_grasps": 655}
+    assert "reaches GP 89.5 % on these labels (655 grasps" in reproduce.to_markdown(res)
 
 
 @pytest.mark.parametrize("argv, msg", [(["table9"], "unknown table 'table9'"),

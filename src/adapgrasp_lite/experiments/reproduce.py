@@ -286,9 +286,24 @@ def build_table12(table: str, metrics: dict, profile: str, seeds, started: float
                                "counts": {k: r.get(k) for k in COUNTS},
                                **({"pr_curve": r["pr_curve"]} if table == "table2" and "pr_curve" in r else {})}
                               for r in per_seed]})
-    return {"table": table, "title": TITLES[table], "profile": profile, "seeds": list(seeds),
-            "units": {k: COLUMNS[k][2] for k in keys}, "split": "test", "threshold": 0.5,
-            "rows": rows, "provenance": _provenance(table, profile, seeds, started)}
+    out = {"table": table, "title": TITLES[table], "profile": profile, "seeds": list(seeds),
+           "units": {k: COLUMNS[k][2] for k in keys}, "split": "test", "threshold": 0.5,
+           "rows": rows, "provenance": _provenance(table, profile, seeds, started)}
+    if table == "table2":
+        out["gaw_ceiling"] = gaw_ceiling(profile)
+    return out
+
+
+def gaw_ceiling(profile: str) -> dict | None:
+    """GP of an oracle with the exact rectangles and the noise-free GAW levels on the profile's test
+    split (`data.synth.ceiling`): the most any detector can reach on these labels. None for a
+    dataset without the generator's scene files (the real AdapGrasp dataset)."""
+    from adapgrasp_lite.data.synth import ceiling
+
+    try:
+        return ceiling.gaw_ceiling(artifacts.dataset_dir(profile), "test")
+    except FileNotFoundError:
+        return None
 
 
 def build_table3(ablation: dict, profile: str, seeds, started: float) -> dict:
@@ -389,6 +404,11 @@ def to_markdown(res: dict) -> str:
             if extra:
                 cells.append(_cell(r["ours"].get("gp_at_recall50")))
             lines.append("| " + " | ".join(cells) + " |")
+        c = res.get("gaw_ceiling")
+        if extra and c:
+            lines += ["", f"GAW ceiling: an oracle that predicts every ground-truth rectangle with its noise-free "
+                          f"GAW level reaches GP {100 * c['gp']:.1f} % on these labels ({c['n_grasps']} grasps; "
+                          f"the annotators' noise moved the level of the rest): the most any detector can reach."]
     else:
         head = ["Epochs (paper)", "ours: epoch"] + [f"{arm} {COLUMNS[k][0]} {w}" for arm in ("no-DN", "DN")
                                                     for k in keys for w in ("paper", "ours")] + \
