@@ -183,16 +183,38 @@ def _run_record(model, tag):
     return json.loads((artifacts.run_dir(model, "book", tag) / "run.json").read_text())
 
 
+@pytest.fixture(scope="session")
+def float64_replays(book_dataset):
+    """{run folder: `artifacts.replay_float64` of it, or the exception it raised} for every shipped
+    book run, computed once per session by two processes at once (each replay is single-threaded:
+    about 95 s in a row on two idle cores, half of it side by side)."""
+    import concurrent.futures
+    import multiprocessing
+
+    dirs = [str(artifacts.run_dir(m, "book", t)) for m, t, _ in BOOK_RUNS]
+    out = {}
+    with concurrent.futures.ProcessPoolExecutor(max_workers=2, mp_context=multiprocessing.get_context("spawn")) as pool:
+        futures = {d: pool.submit(artifacts.replay_float64, d) for d in dirs}
+        for d, f in futures.items():
+            try:
+                out[d] = f.result()
+            except Exception as e:   # raised again by that run's test, so each run fails alone
+                out[d] = e
+    return out
+
+
 @pytest.mark.slow
 @pytest.mark.parametrize("model,tag,opts", BOOK_RUNS, ids=[m + t for m, t, _ in BOOK_RUNS])
-def test_book_run_float64_replay_repeats_on_any_cpu(model, tag, opts, book_data):
+def test_book_run_float64_replay_repeats_on_any_cpu(model, tag, opts, float64_replays):
     """The proof that holds on every CPU: the first steps replayed in float64 give the recorded
     losses to REPLAY_RTOL (1e-10; two kernel sets measured 4e-15 apart, a changed loss weight or
     data order moves them by 1e-3 and more)."""
     recorded = _run_record(model, tag)["replay_float64"]["losses"]
     assert len(recorded) == artifacts.REPLAY_STEPS
-    assert artifacts.replay_float64(artifacts.run_dir(model, "book", tag)) == pytest.approx(
-        recorded, rel=artifacts.REPLAY_RTOL)
+    replayed = float64_replays[str(artifacts.run_dir(model, "book", tag))]
+    if isinstance(replayed, Exception):
+        raise replayed
+    assert replayed == pytest.approx(recorded, rel=artifacts.REPLAY_RTOL)
 
 
 @pytest.mark.parametrize("model,tag,opts", BOOK_RUNS, ids=[m + t for m, t, _ in BOOK_RUNS])
