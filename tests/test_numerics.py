@@ -147,17 +147,43 @@ print(json.dumps(out))
 """
 
 
-def _regenerate(what, emulated: bool) -> dict:
+def _start(what, emulated: bool):
+    """Start REGENERATE in a subprocess (this machine's kernels, or the emulated CPU's); its output
+    goes to temporary files, so that two can run at once without filling a pipe."""
+    import tempfile
+
     env = dict(os.environ)
     if emulated:
         env.update(numerics.emulated_kernels())
     else:   # the machine's own kernels, also when the suite itself runs under the emulation
         for k in ("ATEN_CPU_CAPABILITY", "ONEDNN_MAX_CPU_ISA", "MKL_ENABLE_INSTRUCTIONS", "NPY_DISABLE_CPU_FEATURES"):
             env.pop(k, None)
-    r = subprocess.run([sys.executable, "-c", REGENERATE, *what], cwd=ROOT, env=env, capture_output=True, text=True,
-                       timeout=900)
-    assert r.returncode == 0, r.stderr[-2000:]
-    return json.loads(r.stdout.strip().splitlines()[-1])
+    out, err = tempfile.TemporaryFile("w+"), tempfile.TemporaryFile("w+")
+    proc = subprocess.Popen([sys.executable, "-c", REGENERATE, *what], cwd=ROOT, env=env, stdout=out, stderr=err,
+                            text=True)
+    return proc, out, err
+
+
+def _finish(started) -> dict:
+    """The JSON a `_start`ed subprocess printed last (it must exit 0 within 900 s)."""
+    proc, out, err = started
+    try:
+        rc = proc.wait(timeout=900)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
+    out.seek(0)
+    err.seek(0)
+    stdout, stderr = out.read(), err.read()
+    out.close()
+    err.close()
+    assert rc == 0, stderr[-2000:]
+    return json.loads(stdout.strip().splitlines()[-1])
+
+
+def _regenerate(what, emulated: bool) -> dict:
+    return _finish(_start(what, emulated))
 
 
 BUILT_TABLE2 = ROOT / "results" / "book" / "table2.json"
@@ -195,11 +221,18 @@ def both_cpus(book_dataset):
     """One subprocess per kernel set for every test of the emulated CPU (about 70 s in all on
     two idle cores, most of it Table II twice): computed once per session. Under CI, where the
     book stage has just computed Table II at this commit on this machine, its file stands for this
-    machine's Table II (`built_table2`) instead of a second computation (about 30 s)."""
+    machine's Table II (`built_table2`) instead of a second computation (about 30 s). The two
+    subprocesses (one thread each) run at the same time, one per core."""
     what = ("table2", "scene", "float32")
     built = built_table2()
-    here = _regenerate(what if built is None else what[1:], emulated=False)
-    there = _regenerate(what, emulated=True)
+    started = [_start(what if built is None else what[1:], emulated=False), _start(what, emulated=True)]
+    try:
+        here = _finish(started[0])
+    except BaseException:   # the first failed: end the second, report the first
+        started[1][0].kill()
+        started[1][0].wait()
+        raise
+    there = _finish(started[1])
     here["table2_rows"] = built if built is not None else _table2_rows(here["table2"])
     here["table2_source"] = "results/book/table2.json (the book stage)" if built is not None else "a subprocess"
     there["table2_rows"] = _table2_rows(there["table2"])
