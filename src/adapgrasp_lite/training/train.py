@@ -19,7 +19,7 @@ dataset's, seeded by seed, epoch and index) and every RNG used inside an epoch a
 (seed, epoch, rank), so a run resumed from the
 checkpoint of epoch k ends bit-identical to an uninterrupted one.
 
-Kept as one module (about 640 lines; torch.distributed's rendezvous is `training.distributed`): the loop and everything that makes a resumed run bit-identical
+Kept as one module (about 680 lines; torch.distributed's rendezvous is `training.distributed`): the loop and everything that makes a resumed run bit-identical
 to an uninterrupted one (RNG state, seeded epochs, the run folder's lock and settings check) read in
 one place; the checkpoint format is `models.checkpoint`, the recipe `models.schedule`.
 """
