@@ -106,3 +106,17 @@ def test_bench_convergence_summarize_writes_the_table_and_refuses_bad_files(tmp_
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1 and "bad.json" in r.stderr
     r = _run_summarize(tmp_path, str(tmp_path / "a.json"), "--control", "ctl", "--out", str(tmp_path / "x.json"))
     assert r.returncode == 2 and "--control ctl" in r.stderr
+
+
+def test_the_chapter_reads_rounds_and_skips_summaries(tmp_path):
+    import json
+
+    from adapgrasp_lite.book import model_figures
+
+    doc = {"provenance": {"seeds": [1]}, "variants": {"r3-control": {"scores": CONTROLS[0]}, "unscored": {}}}
+    (tmp_path / "r2-x.json").write_text(json.dumps(doc))
+    (tmp_path / "r3-r3-control-s1.json").write_text(json.dumps(doc))
+    (tmp_path / "r3.json").write_text(json.dumps({"control": "r3-control", "rows": [], "markdown": ""}))
+    assert list(model_figures.search_rounds(tmp_path, exclude="r3-*")) == ["r3-control (seed 1)"]
+    assert list(model_figures.search_rounds(tmp_path, pattern="r3-*-s*.json")) == ["r3-control (seed 1)"]
+    assert len(model_figures.search_rounds(tmp_path)) == 1      # the same label twice, the summary skipped

@@ -118,16 +118,21 @@ def final_points(curves):
 
 
 # ----------------------------------------------------------------------------- recipe search
-def search_rounds(folder):
-    """{"variant (seed s)": scored snapshots} of every recipe-search round `folder/*.json`.
+def search_rounds(folder, pattern: str = "*.json", exclude: str | None = None):
+    """{"variant (seed s)": scored snapshots} of the recipe-search results `folder/<pattern>`
+    (file names matching `exclude` left out).
 
     Each snapshot: epoch, cpu_s (one thread) and `eval` / `train` dicts of
-    `evaluate.recipe_scores` (fractions or None; fw_mae in px). Variants without scores are
-    left out.
+    `evaluate.recipe_scores` (fractions or None; fw_mae in px). Variants without scores, and
+    files that hold no variants (a round's summary, `bench_convergence --summarize`), are left out.
     """
     out = {}
-    for f in sorted(Path(folder).glob("*.json")):
+    for f in sorted(Path(folder).glob(pattern)):
+        if exclude and f.match(exclude):
+            continue
         doc = json.loads(f.read_text())
+        if "variants" not in doc:
+            continue
         seed = doc["provenance"]["seeds"][0]
         for name, v in doc["variants"].items():
             if v.get("scores"):
