@@ -54,6 +54,12 @@ sphinx:
     nb_merge_streams: true
     html_show_sourcelink: false
     html_theme_options:
+      # The chapters have no right-hand contents sidebar, so their text column is wide enough for
+      # 79-column code and 6.8 in figures (_static/book.css gives the article that room). No page
+      # may match two wildcard patterns here: pydata-sphinx-theme warns, and -W fails the build.
+      secondary_sidebar_items:
+        "book/*": [page-toc]
+        "notebooks/*": []
       use_download_button: false
       use_fullscreen_button: false
       search_bar_text: "Search the book"
