@@ -375,26 +375,42 @@ def screenshot_path(page) -> Path:
     return SCREENSHOTS / (page.replace("/", "__") + ".png")
 
 
+RENDER_WORKERS = 3   # pages loaded at a time: a Chromium run of ~7 s spends most of it waiting
+
+
 @pytest.fixture(scope="module")
 def rendered(server, profile_dir):
-    """page -> (the DOM Chromium dumped, the screenshot it took): one Chromium run per page, which
-    loads the page once and writes both after the same virtual-time budget (two runs per page
-    cost about 7 s each on two cores); both tests of a page read that run."""
-    cache = {}
+    """page -> (the DOM Chromium dumped, the screenshot it took), for every page of PAGES: one
+    Chromium run per page loads it once and writes both after the same virtual-time budget (two
+    runs per page cost about 7 s each on two cores), RENDER_WORKERS pages at a time, each run with
+    a profile folder of its own (two Chromiums must not share one). Both tests of a page read its
+    run; a run that failed fails that page's tests only, with its error."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    SCREENSHOTS.mkdir(parents=True, exist_ok=True)
 
     def render(page):
-        if page not in cache:
-            html_file = HTML / f"{page}.html"
-            assert html_file.exists(), f"{page}: {html_file} was not built"
-            SCREENSHOTS.mkdir(parents=True, exist_ok=True)
-            shot = screenshot_path(page)
-            shot.unlink(missing_ok=True)   # the check reads this run's file, never an older one
-            dom = chromium(profile_dir, "--virtual-time-budget=8000", "--dump-dom", f"--screenshot={shot}",
-                           urljoin(server, f"{page}.html"))
-            cache[page] = (dom, shot)
-        return cache[page]
+        html_file = HTML / f"{page}.html"
+        if not html_file.exists():
+            return AssertionError(f"{page}: {html_file} was not built")
+        shot = screenshot_path(page)
+        shot.unlink(missing_ok=True)   # the check reads this run's file, never an older one
+        try:
+            dom = chromium(profile_dir / page.replace("/", "__"), "--virtual-time-budget=8000", "--dump-dom",
+                           f"--screenshot={shot}", urljoin(server, f"{page}.html"))
+        except (AssertionError, subprocess.SubprocessError, OSError) as e:
+            return e
+        return dom, shot
 
-    return render
+    with ThreadPoolExecutor(RENDER_WORKERS) as pool:
+        done = dict(zip(PAGES, pool.map(render, PAGES)))
+
+    def get(page):
+        if isinstance(done[page], BaseException):
+            raise done[page]
+        return done[page]
+
+    return get
 
 
 def _load_page(page, server, rendered):
