@@ -65,6 +65,23 @@ def test_the_copy_hashes_as_the_package_and_any_byte_changes_it(project):
     assert second != here
     (project["package"] / "core" / "extra2.py").unlink()
     assert reuse.source_digest(project["package"]) == here
+    # the layers above the experiments (which no experiment imports) are not inputs
+    for f in (project["package"] / "book" / "report.py", project["package"] / "cli.py"):
+        _flip(f)
+        assert reuse.source_digest(project["package"]) == here, f
+        _flip(f)
+
+
+def test_the_excluded_entries_are_the_layers_above_the_experiments():
+    """What `source_digest` leaves out is exactly what tests/test_layers.py puts above
+    `experiments`; that test fails on any import from a lower layer into them."""
+    import test_layers
+
+    above = test_layers.LAYERS[test_layers.LAYERS.index("experiments") + 1:]
+    assert sorted(reuse.EXCLUDED) == sorted(n if (reuse.package_dir() / n).is_dir() else f"{n}.py" for n in above)
+    lower = [m for m in test_layers.graph() if test_layers.layer(m) <= test_layers.LAYERS.index("experiments")]
+    assert lower and not [(m, t) for m in lower for t in test_layers.graph()[m]
+                          if test_layers.layer(t) > test_layers.LAYERS.index("experiments")]
 
 
 def test_a_file_is_reused_exactly_while_every_input_is_this_trees(project, monkeypatch):
@@ -83,8 +100,8 @@ def test_a_file_is_reused_exactly_while_every_input_is_this_trees(project, monke
     _flip(project["ckpt"])
     assert reuse.refusal(data, "book", CMD, [project["ckpt"]]) is None
 
-    # a source byte, in a module the run never imports as much as in one it does
-    for module in ("core/grasp.py", "book/history.py"):
+    # a source byte, in a module the run imports or one it does not, in any layer up to experiments
+    for module in ("core/grasp.py", "data/dataset_json.py", "experiments/clutter.py", "__init__.py"):
         f = project["package"] / module
         _flip(f, at=10)
         why = reuse.refusal(data, "book", CMD, [project["ckpt"]])

@@ -3,8 +3,13 @@
 A sim result (`adapgrasp sim table4 | table5 | fig5 | fig6 | safety-table1 | safety-table2`) is a
 function of
 
-- the library's code: every file of the package folder `src/adapgrasp_lite/` (``source``, SHA-256
-  over each file's path and bytes, `__pycache__` left out);
+- the library's code: every file of the package folder `src/adapgrasp_lite/` up to the
+  experiments layer (``source``, SHA-256 over each file's path and bytes, `__pycache__` left out).
+  The layers above it, `book/` and `cli.py` (EXCLUDED), are left out: a module imports only its
+  own layer or those below (`tests/test_layers.py` reads every import, function-level ones
+  included, and the one dynamic import, in `experiments.adapgrasp_sim`, names experiments modules),
+  so no code there runs inside an experiment, and a change to a chapter's figures or the report
+  does not make the sims rerun;
 - the checkpoints it loads: {project-relative path: SHA-256 of the file} (``checkpoints``);
 - what was asked: the profile and the command line (trials, workers, --model) (``profile``,
   ``command``);
@@ -38,6 +43,8 @@ from adapgrasp_lite.util import fileio, project
 RUNTIME_PACKAGES = ("numpy", "scipy", "torch", "opencv-python-headless", "pybullet", "pillow")
 SKIPPED_DIRS = {"__pycache__"}
 SKIPPED_SUFFIXES = (".pyc", ".pyo")
+# the layers above `experiments` (tests/test_layers.LAYERS): nothing an experiment runs lies there
+EXCLUDED = ("book", "cli.py")
 
 
 def package_dir() -> Path:
@@ -49,14 +56,16 @@ def package_dir() -> Path:
 
 def source_digest(folder=None) -> str:
     """SHA-256 (hex) over every file of `folder` (default `package_dir()`): its POSIX path relative
-    to the folder and the SHA-256 of its bytes, in sorted order; `__pycache__` and *.pyc left out.
-    One byte changed, a file added, removed or renamed: another digest."""
+    to the folder and the SHA-256 of its bytes, in sorted order; `__pycache__`, *.pyc and the
+    top-level EXCLUDED entries left out. One byte changed, a file added, removed or renamed
+    (outside EXCLUDED): another digest."""
     folder = Path(folder) if folder is not None else package_dir()
     h = hashlib.sha256()
     for root, dirs, files in os.walk(folder):
-        dirs[:] = sorted(d for d in dirs if d not in SKIPPED_DIRS)
+        top = Path(root) == folder
+        dirs[:] = sorted(d for d in dirs if d not in SKIPPED_DIRS and not (top and d in EXCLUDED))
         for name in sorted(files):
-            if name.endswith(SKIPPED_SUFFIXES):
+            if name.endswith(SKIPPED_SUFFIXES) or (top and name in EXCLUDED):
                 continue
             f = Path(root) / name
             rel = f.relative_to(folder).as_posix()
@@ -149,6 +158,6 @@ def refusal(data, profile, command, checkpoints) -> str | None:
 def describe(data) -> str:
     """The line a chapter shows for a reused file: what matched, with the digest's first 12 hex."""
     inputs = data["provenance"]["inputs"]
-    return (f"not regenerated here: its recorded inputs are this build's (library source, checkpoints' "
-            f"SHA-256, profile, command, numeric stack, physics fingerprint; digest {inputs['digest'][:12]}), "
+    return (f"not regenerated here: its recorded inputs are this build's (library source up to the experiments "
+            f"layer, checkpoints' SHA-256, profile, command, numeric stack, physics fingerprint; digest {inputs['digest'][:12]}), "
             f"and on one machine a rerun makes the same bits")
