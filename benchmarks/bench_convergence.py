@@ -67,6 +67,7 @@ VARIANTS = {
     "r3-clip1": ("adapgrasp", "cpu", {**R3, "clip": 1.0}, "gradient clipping at norm 1.0 instead of 0.1"),
     "r3-b8": ("adapgrasp", "cpu", {**R3, "batch_size": 8, "lr": 5.66e-4},
               "batch 8 with the lr scaled by sqrt(8/4)"),
+    "r3-gaw4": ("adapgrasp", "cpu", {**R3, "gaw_head": "levels"}, "GAW as a 4-way classification over its levels"),
     "r3-ema": ("adapgrasp", "cpu", {**R3, "ema_decay": 0.999}, "weight EMA 0.999 with a ramp"),
     "r3-warmup": ("adapgrasp", "cpu", {**R3, "warmup_steps": 400}, "a 400-step linear lr warm-up"),
     "ggcnn": ("ggcnn", "cpu", {}, "GG-CNN-M"),

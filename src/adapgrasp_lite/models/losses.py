@@ -13,6 +13,10 @@ noise queries learn "no grasp"), summed over classes and divided by P_i (or r_i;
 for an image without grasps), and the same terms are added for each auxiliary
 decoder layer, for the encoder proposals (two-stage) and for the DN queries of every
 layer. Weights (DESIGN.md): focal 3, box 5, angle 3, FGW 10, GAW 5.
+
+With `gaw_head="levels"` the GAW term l_gaw L1(gaw) becomes l_gaw CE(gaw logits, level of gaw):
+the cross-entropy of the query's 4 level logits against the index of the ground truth's level
+(`gaw_levels.level_ce`), summed and normalised like the L1 term, for every part above.
 """
 from __future__ import annotations
 
@@ -22,6 +26,8 @@ import torch.nn.functional as F
 from torch import nn
 
 from adapgrasp_lite.core import geometry, grasp as grasp_mod
+from adapgrasp_lite.models import gaw_levels as levels_mod
+from adapgrasp_lite.models.gaw_levels import level_ce, level_index
 from adapgrasp_lite.models.matching import HungarianMatcher
 
 TERMS = ("cls", "box", "angle", "fgw", "gaw")
@@ -94,12 +100,13 @@ def naive_angle_loss(pred, target):
 
 
 def image_terms(logits, grasps, labels, tgt_grasps, pred_idx, tgt_idx, norm, alpha, gamma, quality=None,
-                beta: float = 2.0):
+                beta: float = 2.0, gaw_logits=None):
     """The five unweighted loss terms of one image, each divided by `norm`.
 
     logits (Q, C), grasps (Q, 7); labels (K,), tgt_grasps (K, 7); pred_idx, tgt_idx (P,).
     `quality` (P,) switches the class term from the focal loss on one-hot targets to the quality
-    focal loss with those targets (the `cls_target="iou"` lever).
+    focal loss with those targets (the `cls_target="iou"` lever). `gaw_logits` (Q, 4) switches
+    the GAW term from L1 to the cross-entropy over the GAW levels (the `gaw_head="levels"` lever).
     """
     p, t = grasps[pred_idx], tgt_grasps[tgt_idx]
     target = torch.zeros_like(logits)
@@ -111,7 +118,10 @@ def image_terms(logits, grasps, labels, tgt_grasps, pred_idx, tgt_idx, norm, alp
     out["box"] = l1(p[:, :4] - t[:, :4]).sum() / norm
     out["fgw"] = l1(p[:, 4] - t[:, 4]).sum() / norm
     out["angle"] = angle_loss(p[:, 5], t[:, 5]).sum() / norm
-    out["gaw"] = l1(p[:, 6] - t[:, 6]).sum() / norm
+    if gaw_logits is None:
+        out["gaw"] = l1(p[:, 6] - t[:, 6]).sum() / norm
+    else:
+        out["gaw"] = level_ce(gaw_logits[pred_idx], t[:, 6]).sum() / norm
     return out
 
 
@@ -121,7 +131,9 @@ class SetCriterion(nn.Module):
     outputs (from `AdapGraspNet.forward`): `logits` (B, Q, C), `grasps` (B, Q, 7),
     `aux` list of {logits, grasps} for the earlier decoder layers, `enc` {logits, grasps}
     of the selected encoder proposals, and, with DN, `dn` list of {logits, grasps} per
-    decoder layer with `dn_meta`. targets: list of {labels (K,), grasps (K, 7) normalised}.
+    decoder layer with `dn_meta`; with `gaw_head="levels"` each of these parts also has
+    `gaw_logits` (B, Q, 4), which the matching cost and the GAW term read instead of the GAW
+    in `grasps`. targets: list of {labels (K,), grasps (K, 7) normalised}.
     Keys: loss_<term> (final layer, unweighted), loss_query / loss_aux / loss_enc /
     loss_dn (weighted subtotals) and loss.
     """
@@ -136,9 +148,11 @@ class SetCriterion(nn.Module):
         self.alpha, self.gamma = c.focal_alpha, c.focal_gamma
         self.quality_targets, self.beta = c.cls_target == "iou", c.qfl_beta
         self.enc_repeat, self.input_size = int(c.enc_repeat), tuple(c.input_size)
+        self.gaw_levels = c.gaw_head == "levels"
 
-    def part(self, logits, grasps, targets, indices):
-        """Mean over images of the per-image terms (Eqs. 2-4); returns (weighted sum, terms)."""
+    def part(self, logits, grasps, targets, indices, gaw_logits=None):
+        """Mean over images of the per-image terms (Eqs. 2-4); returns (weighted sum, terms).
+        gaw_logits (B, Q, 4) or None: see `image_terms`."""
         terms = {k: logits.new_zeros(()) for k in TERMS}
         for b, t in enumerate(targets):
             pi, ti = indices[b]
@@ -146,23 +160,39 @@ class SetCriterion(nn.Module):
             norm = max(len(ti), 1)
             q = matched_iou(grasps[b][pi], t["grasps"][ti], self.input_size) if self.quality_targets else None
             it = image_terms(logits[b], grasps[b], t["labels"], t["grasps"], pi, ti, norm, self.alpha, self.gamma,
-                             quality=q, beta=self.beta)
+                             quality=q, beta=self.beta, gaw_logits=None if gaw_logits is None else gaw_logits[b])
             for k in TERMS:
                 terms[k] = terms[k] + it[k]
         n = max(len(targets), 1)
         terms = {k: v / n for k, v in terms.items()}
         return sum(self.weights[k] * terms[k] for k in TERMS), terms
 
+    def check_levels(self, targets):
+        """With `gaw_head="levels"`, every target GAW must lie on a level (within 1e-4): a ValueError
+        naming the first image and value otherwise (the nearest level would be a guess)."""
+        for b, t in enumerate(targets):
+            g = t["grasps"][:, 6]
+            if len(g):
+                off = (g - levels_mod.gaw_levels(g)[level_index(g)]).abs()
+                if float(off.max()) > 1e-4:
+                    bad = float(g[int(off.argmax())])
+                    raise ValueError(f"target {b}: GAW {bad:g} is no GAW level {grasp_mod.GAW_LEVELS.tolist()}, "
+                                     f"which gaw_head='levels' needs (--no-fgw-gaw trains on the uniform GAW 0.5: "
+                                     f"give that arm gaw_head='regress')")
+
     def forward(self, outputs, targets):
         losses = {}
-        indices = self.matcher(outputs["logits"], outputs["grasps"], targets)
-        total, terms = self.part(outputs["logits"], outputs["grasps"], targets, indices)
+        gl = (lambda part: part["gaw_logits"]) if self.gaw_levels else (lambda part: None)
+        if self.gaw_levels:
+            self.check_levels(targets)
+        indices = self.matcher(outputs["logits"], outputs["grasps"], targets, gl(outputs))
+        total, terms = self.part(outputs["logits"], outputs["grasps"], targets, indices, gl(outputs))
         losses.update({f"loss_{k}": v.detach() for k, v in terms.items()})
         losses["loss_query"] = total.detach()
         aux = total.new_zeros(())
         for layer in outputs.get("aux", []):
-            idx = self.matcher(layer["logits"], layer["grasps"], targets)
-            aux = aux + self.part(layer["logits"], layer["grasps"], targets, idx)[0]
+            idx = self.matcher(layer["logits"], layer["grasps"], targets, gl(layer))
+            aux = aux + self.part(layer["logits"], layer["grasps"], targets, idx, gl(layer))[0]
         losses["loss_aux"] = aux.detach()
         enc = total.new_zeros(())
         if outputs.get("enc") is not None:
@@ -170,14 +200,14 @@ class SetCriterion(nn.Module):
             many = targets if self.enc_repeat == 1 else [
                 {**t, "labels": t["labels"].repeat(self.enc_repeat), "grasps": t["grasps"].repeat(self.enc_repeat, 1)}
                 for t in targets]
-            idx = self.matcher(e["logits"], e["grasps"], many)
-            enc = self.part(e["logits"], e["grasps"], many, idx)[0]
+            idx = self.matcher(e["logits"], e["grasps"], many, gl(e))
+            enc = self.part(e["logits"], e["grasps"], many, idx, gl(e))[0]
         losses["loss_enc"] = enc.detach()
         dn = total.new_zeros(())
         if outputs.get("dn"):
             pos_idx = outputs["dn_meta"]["pos_idx"]
             for layer in outputs["dn"]:
-                dn = dn + self.part(layer["logits"], layer["grasps"], targets, pos_idx)[0]
+                dn = dn + self.part(layer["logits"], layer["grasps"], targets, pos_idx, gl(layer))[0]
         losses["loss_dn"] = dn.detach()
         losses["loss"] = total + aux + enc + dn
         return losses

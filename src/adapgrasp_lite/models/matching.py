@@ -8,6 +8,10 @@ The cost of assigning query i to ground truth j (DETR / DINO, with AdapGrasp's t
 
 with the normalised 7-vectors [cx, cy, w, h, fgw, angle, gaw], periodic(d) = min(d, 1 - d)
 (Eq. 6) and focal_cost(p) = alpha (1 - p)^gamma (-log p) - (1 - alpha) p^gamma (-log(1 - p)).
+With GAW predicted as levels (`gaw_head="levels"`), the GAW term is instead
+w_gaw * (1 - softmax(gaw_logits_i)[level(gaw_j)]): like DETR's -p class cost, 0 for a query
+sure of the ground truth's level, 1 for one sure of another, 0.75 at uniform odds; its range
+[0, 1] is that of the L1 term's (whose distance between levels is 0.25 to 0.75).
 `scipy.optimize.linear_sum_assignment` solves each image.
 """
 from __future__ import annotations
@@ -16,6 +20,8 @@ import numpy as np
 import torch
 from scipy.optimize import linear_sum_assignment
 from torch import nn
+
+from adapgrasp_lite.models.gaw_levels import level_cost
 
 # The grid float64 costs are rounded to before the assignment (`HungarianMatcher`): far above
 # float64 round-off of costs of order 1-100, far below any difference that matters.
@@ -28,12 +34,15 @@ def periodic_distance(a, b):
     return torch.minimum(d, 1.0 - d)
 
 
-def cost_matrix(logits, grasps, tgt_labels, tgt_grasps, weights: dict, alpha: float = 0.25, gamma: float = 2.0):
+def cost_matrix(logits, grasps, tgt_labels, tgt_grasps, weights: dict, alpha: float = 0.25, gamma: float = 2.0,
+                gaw_logits=None):
     """Matching cost of one image.
 
     logits: (Q, C); grasps: (Q, 7) normalised; tgt_labels: (K,) int64; tgt_grasps: (K, 7).
-    weights: keys class, box, fgw, gaw, angle. Returns (Q, K) float tensor and a dict of
-    the unweighted terms (each (Q, K)).
+    weights: keys class, box, fgw, gaw, angle. gaw_logits: (Q, 4) logits over
+    `GAW_LEVELS` ("levels"; the GAW term is then 1 - the probability of the ground truth's
+    level) or None (the L1 term). Returns (Q, K) float tensor and a dict of the unweighted
+    terms (each (Q, K)).
     """
     p = logits.sigmoid()
     neg = (1 - alpha) * p ** gamma * (-(1 - p + 1e-8).log())
@@ -42,7 +51,8 @@ def cost_matrix(logits, grasps, tgt_labels, tgt_grasps, weights: dict, alpha: fl
         "class": (pos - neg)[:, tgt_labels],
         "box": torch.cdist(grasps[:, :4], tgt_grasps[:, :4], p=1),
         "fgw": torch.cdist(grasps[:, 4:5], tgt_grasps[:, 4:5], p=1),
-        "gaw": torch.cdist(grasps[:, 6:7], tgt_grasps[:, 6:7], p=1),
+        "gaw": torch.cdist(grasps[:, 6:7], tgt_grasps[:, 6:7], p=1) if gaw_logits is None else
+               level_cost(gaw_logits, tgt_grasps[:, 6]),
         "angle": periodic_distance(grasps[:, 5:6], tgt_grasps[None, :, 5]),
     }
     c = sum(weights[k] * v for k, v in terms.items())
@@ -50,7 +60,8 @@ def cost_matrix(logits, grasps, tgt_labels, tgt_grasps, weights: dict, alpha: fl
 
 
 class HungarianMatcher(nn.Module):
-    """forward(logits (B, Q, C), grasps (B, Q, 7), targets) -> list of (pred_idx, tgt_idx).
+    """forward(logits (B, Q, C), grasps (B, Q, 7), targets, gaw_logits (B, Q, 4) or None)
+    -> list of (pred_idx, tgt_idx).
 
     targets: list of B dicts with `labels` (K,) int64 and `grasps` (K, 7) normalised.
     Each pair holds int64 tensors of length min(Q, K); an image without grasps gives two
@@ -64,7 +75,7 @@ class HungarianMatcher(nn.Module):
         self.alpha, self.gamma = alpha, gamma
 
     @torch.no_grad()
-    def forward(self, logits, grasps, targets):
+    def forward(self, logits, grasps, targets, gaw_logits=None):
         out = []
         for b, t in enumerate(targets):
             k = int(t["labels"].shape[0])
@@ -74,7 +85,8 @@ class HungarianMatcher(nn.Module):
                 continue
             dt = torch.promote_types(logits.dtype, torch.float32)  # float32, or float64 in a float64 replay
             c, _ = cost_matrix(logits[b].to(dt), grasps[b].to(dt), t["labels"].long(), t["grasps"].to(dt),
-                               self.weights, self.alpha, self.gamma)
+                               self.weights, self.alpha, self.gamma,
+                               None if gaw_logits is None else gaw_logits[b].to(dt))
             c = c.cpu().numpy()
             if dt == torch.float64:
                 # A float64 replay (train's replay_dtype): at the first steps, anchors on a grid lie at

@@ -53,6 +53,7 @@ class ModelConfig:
     cls_target: str = "onehot"              # "onehot" (focal loss) | "iou" (quality focal loss, GFL)
     qfl_beta: float = 2.0                   # QFL's modulating exponent |q - p|^beta
     enc_repeat: int = 1                     # one-to-many encoder matching: each GT repeated k times
+    gaw_head: str = "regress"               # "regress" (L1 on GAW) | "levels" (4-way CE over GAW_LEVELS)
 
     def __post_init__(self):
         for name in ("input_size", "backbone_layers", "backbone_widths", "feature_strides"):
@@ -77,6 +78,8 @@ class ModelConfig:
             raise ValueError(f"ModelConfig.cls_target must be 'onehot' or 'iou', got {self.cls_target!r}")
         if int(self.enc_repeat) != self.enc_repeat or self.enc_repeat < 1:
             raise ValueError(f"ModelConfig.enc_repeat must be an integer >= 1, got {self.enc_repeat!r}")
+        if self.gaw_head not in ("regress", "levels"):
+            raise ValueError(f"ModelConfig.gaw_head must be 'regress' or 'levels', got {self.gaw_head!r}")
 
     @property
     def num_levels(self) -> int:
@@ -112,13 +115,17 @@ class ModelConfig:
 
 
 # Training-recipe levers and their defaults (off): the loss changes of the recipe search of the
-# chapter "Training on a CPU". None changes inference or the state dict.
+# chapter "Training on a CPU". None but gaw_head changes inference or the state dict.
 #   cls_target="iou"  a matched query's class target is the detached rotated IoU of its grasp with its
 #                     ground truth (input pixels, clamped to [0.01, 1]), and the class term is the quality
 #                     focal loss BCE(logit, q) |q - sigmoid(logit)|^qfl_beta (Li et al., GFL, 2020)
 #   enc_repeat=k      the encoder proposals are matched to each image's ground truth repeated k times, so
 #                     up to k proposals learn each grasp (one-to-many, as H-DETR / Group-DETR; training only)
-LEVERS = {"cls_target": "onehot", "qfl_beta": 2.0, "enc_repeat": 1}
+#   gaw_head="levels" GAW is a 4-way classification over `core.grasp.GAW_LEVELS` instead of an L1
+#                     regression: each GAW head (decoder layers, encoder proposals) gives 4 logits, trained
+#                     by cross-entropy against the label's level; the predicted GAW is the argmax level
+#                     (`heads.GraspHeads`; its own weights `gaw_levels.*` in place of `gaw.*`)
+LEVERS = {"cls_target": "onehot", "qfl_beta": 2.0, "enc_repeat": 1, "gaw_head": "regress"}
 
 
 PRESETS = {

@@ -12,7 +12,9 @@ Data flow for images (B, 3, H, W) in [0, 1]:
                       mixed query selection); the selected proposals are supervised as `enc`
     decoder           [DN queries ; Q matching queries] with the DN attention mask, iterative
                       refinement of the 7-value reference per layer
-    heads             class logits (23) and [cx, cy, w, h, fgw, angle, gaw] per layer
+    heads             class logits (23) and [cx, cy, w, h, fgw, angle, gaw] per layer; with
+                      gaw_head="levels" also 4 GAW logits over GAW_LEVELS per layer (and for the
+                      encoder proposals), the output GAW being the argmax level (`GraspHeads.refine`)
 
 The detector contract (shared with the baselines): `config` (plain dict), `loss(images,
 targets)`, `predict(images, orig_sizes, threshold, topk)`. Parameters whose name starts
@@ -95,8 +97,8 @@ class AdapGraspNet(nn.Module):
         self.encoder = Encoder(cfg)
         self.enc_proj = nn.Linear(d, d)
         self.enc_norm = nn.LayerNorm(d)
-        self.enc_heads = GraspHeads(d, cfg.num_classes)
-        self.heads = GraspHeads(d, cfg.num_classes)
+        self.enc_heads = GraspHeads(d, cfg.num_classes, cfg.gaw_head)
+        self.heads = GraspHeads(d, cfg.num_classes, cfg.gaw_head)
         self.decoder = Decoder(cfg, self.heads)
         self.tgt_embed = nn.Embedding(cfg.num_queries, d)
         # DN content queries embed the (noised) label; index num_classes = padding
@@ -138,8 +140,7 @@ class AdapGraspNet(nn.Module):
         # the grasp heads only on the selected tokens: the same values as on all, at Q / S of the cost
         sel_om = torch.gather(om, 1, top[..., None].expand(-1, -1, om.shape[-1]))
         sel_anchor = torch.gather(self._proposals(shapes, b, src.device, src.dtype), 1, top[..., None].expand(-1, -1, 7))
-        sel_grasps = refine(sel_anchor, self.enc_heads.delta(sel_om))
-        reference = sel_grasps.detach()
+        sel_grasps, reference, sel_gaw = self.enc_heads.refine(sel_anchor, sel_om)
         tgt = self.tgt_embed.weight[:q][None].expand(b, -1, -1)
 
         dn = None
@@ -154,14 +155,19 @@ class AdapGraspNet(nn.Module):
             reference = torch.cat([dn.references, reference], 1)
             mask = dn.attn_mask
 
-        hs, grasps = self.decoder(tgt, reference, memory, pos, shapes, mask)
+        hs, grasps, gaw = self.decoder(tgt, reference, memory, pos, shapes, mask, return_gaw_logits=True)
         logits = [self.heads.logits(h) for h in hs]
-        layers = [{"logits": lo[:, pad:], "grasps": g[:, pad:]} for lo, g in zip(logits, grasps)]
+        def part(lo, g, gl):   # with gaw_head="levels" every part also carries its GAW logits (B, Q, 4)
+            return {"logits": lo, "grasps": g, **({"gaw_logits": gl} if gl is not None else {})}
+
+        cut = (lambda x, s: None if x is None else x[:, s])
+        layers = [part(lo[:, pad:], g[:, pad:], cut(gl, slice(pad, None))) for lo, g, gl in zip(logits, grasps, gaw)]
         out = dict(layers[-1])
         out["aux"] = layers[:-1]
-        out["enc"] = {"logits": sel_logits, "grasps": sel_grasps}
+        out["enc"] = part(sel_logits, sel_grasps, sel_gaw)
         if dn is not None:
-            out["dn"] = [{"logits": lo[:, :pad], "grasps": g[:, :pad]} for lo, g in zip(logits, grasps)]
+            out["dn"] = [part(lo[:, :pad], g[:, :pad], cut(gl, slice(None, pad)))
+                         for lo, g, gl in zip(logits, grasps, gaw)]
             out["dn_meta"] = dn.meta
         return out
 

@@ -11,7 +11,7 @@ import torch
 from torch import nn
 
 from adapgrasp_lite.models.adapgrasp.deformable_attention import MSDeformAttn
-from adapgrasp_lite.models.adapgrasp.layers import MLP, refine, sine_embed
+from adapgrasp_lite.models.adapgrasp.layers import MLP, sine_embed
 
 
 def _attention(dense: bool, dim: int, nheads: int, dropout: float, n_levels: int, n_points: int) -> nn.Module:
@@ -102,10 +102,13 @@ class Decoder(nn.Module):
     """Decoder layers with iterative refinement of the 7-value reference.
 
     Each layer's query position is an MLP of the sine embedding of its reference; after
-    the layer, `heads.delta` predicts a correction and `layers.refine` applies it. The
+    the layer, `heads.refine` predicts a correction and applies it (`layers.refine`). The
     refined reference is that layer's prediction and, detached, the next layer's
-    reference (Deformable DETR / DINO box refinement).
-    Returns hs: list of (B, N, C) per layer (normed) and grasps: list of (B, N, 7).
+    reference (Deformable DETR / DINO box refinement; with `gaw_head="levels"` the two
+    differ in the GAW, see `GraspHeads.refine`).
+    Returns hs: list of (B, N, C) per layer (normed) and grasps: list of (B, N, 7); with
+    `return_gaw_logits`, also the list of (B, N, 4) GAW logits per layer (None per layer
+    for "regress").
     """
 
     def __init__(self, cfg, heads):
@@ -119,17 +122,17 @@ class Decoder(nn.Module):
         self.heads = heads
         self.pos_dim = d // 2
 
-    def forward(self, tgt, reference, memory, mem_pos, shapes, self_mask=None):
-        hs, grasps = [], []
+    def forward(self, tgt, reference, memory, mem_pos, shapes, self_mask=None, return_gaw_logits=False):
+        hs, grasps, gaw_logits = [], [], []
         for layer in self.layers:
             query_pos = self.ref_point_head(sine_embed(reference, self.pos_dim))
             tgt = layer(tgt, query_pos, reference, memory, mem_pos, shapes, self_mask)
             h = self.norm(tgt)
-            new_ref = refine(reference, self.heads.delta(h))
+            new_ref, reference, gl = self.heads.refine(reference, h)
             hs.append(h)
             grasps.append(new_ref)
-            reference = new_ref.detach()
-        return hs, grasps
+            gaw_logits.append(gl)
+        return (hs, grasps, gaw_logits) if return_gaw_logits else (hs, grasps)
 
 
 def token_centres(shapes, batch: int, device, dtype=torch.float32) -> torch.Tensor:
