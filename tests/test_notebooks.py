@@ -149,20 +149,39 @@ def test_cli_reports_bad_selection_in_one_line(tmp_path, capsys):
 
 
 HIDDEN = {"hide-input", "remove-input", "remove-cell"}
-CODE_WIDTH = 90  # characters of a code line the book's text column shows without cutting it
+CODE_WIDTH = 79  # columns of a code line (PEP 8's limit): the chapter's column shows 79 without scrolling
 
 
 def _code_cells(path):
     return [c for c in _cells(path) if c["cell_type"] == "code"]
 
 
+def long_code_lines(nb: dict, width: int = CODE_WIDTH) -> list[tuple[int, int, str]]:
+    """(cell index, line number from 1, line) of every code-cell line longer than `width` columns,
+    collapsed cells too (a reader who opens one sees it scroll); Markdown cells are not code."""
+    return [(i, k, line) for i, c in enumerate(nb["cells"]) if c["cell_type"] == "code"
+            for k, line in enumerate("".join(c["source"]).splitlines(), 1) if len(line) > width]
+
+
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
-def test_shown_code_fits_the_page(path):
-    """Code the page shows keeps its lines short; plumbing with long lines is collapsed (hide-input)."""
-    long_lines = [(i, line) for i, c in enumerate(_cells(path)) if c["cell_type"] == "code"
-                  and not HIDDEN & set(c.get("metadata", {}).get("tags", []))
-                  for line in "".join(c["source"]).splitlines() if len(line) > CODE_WIDTH]
-    assert not long_lines, f"{path.name}: cell {long_lines[0][0]} shows a {len(long_lines[0][1])}-character line"
+def test_code_is_wrapped_at_79_columns(path):
+    """Every code line of every code cell fits in CODE_WIDTH columns (issue 29: at a 1280 px window
+    the old 90-120-column lines scrolled sideways in about 110 blocks)."""
+    long = long_code_lines(json.loads(path.read_text()))
+    assert not long, (f"{path.name}: {len(long)} code lines over {CODE_WIDTH} columns, the first: cell "
+                      f"{long[0][0]} line {long[0][1]} ({len(long[0][2])} columns): {long[0][2].strip()[:60]!r}")
+
+
+def test_the_column_check_finds_a_long_line_in_any_code_cell():
+    line = "x = " + "1" * 76   # 80 columns
+    assert len(line) == 80
+    cell = lambda src, kind="code", tags=(): {"cell_type": kind, "source": src,
+                                             "metadata": {"tags": list(tags)}}
+    nb = {"cells": [cell(["ok = 1\n", line[:79] + "\n"]),                  # exactly 79: fits
+                    cell([line], kind="markdown"),                          # prose is not code
+                    cell(["a = 1\n", "b = 2\n", line], tags=["hide-input"])]}
+    assert long_code_lines(nb) == [(2, 3, line)]
+    assert long_code_lines({"cells": [cell([line[:79]])]}) == []
 
 
 @pytest.mark.parametrize("path", NOTEBOOKS, ids=[p.stem for p in NOTEBOOKS])
@@ -187,7 +206,7 @@ def test_merge_parameters_leaves_one_cell_with_the_injected_values():
     assert notebooks.merge_parameters({"cells": []}) == {"cells": []}
 
 
-MAX_CELL_LINES = 25
+MAX_CELL_LINES = 35   # was 25 at the old 90-120 columns; wrapping at 79 made cells up to 33 lines long
 FROM_SCRATCH = ("01_", "02_", "04_", "05_", "06_", "07_")   # chapters that build their ideas by hand
 
 
