@@ -211,8 +211,14 @@ def test_run_named_reuses_only_with_reuse_and_matching_inputs(project, monkeypat
 def test_a_reused_file_is_cited_as_reused_not_as_regenerated(project):
     data = _write(project)
     rel = "results/book/table4.json"
-    _, plain = citing.cite(rel, data, report_of, old=data)
+    regenerated = json.loads(json.dumps(data))
+    regenerated["provenance"]["date"] = "2000-01-01T00:00:00+00:00"   # a rerun: its own date
+    _, plain = citing.cite(rel, regenerated, report_of, old=data)
     assert "Regenerated here (fingerprint" in plain
+    # the committed file itself, cited without a reason (the report's lines): not "regenerated" either
+    _, same = citing.cite(rel, data, report_of, old=data)
+    assert same.endswith("Not regenerated here: this build's file is the committed one itself (the same numbers, "
+                         "provenance and date).")
     line = reuse.describe(data)
     shown, cited = citing.cite(rel, data, report_of, old=data, reused=line)
     assert shown == data

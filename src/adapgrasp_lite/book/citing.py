@@ -40,6 +40,9 @@ from adapgrasp_lite.util import project
 IGNORED_KEYS = {"provenance", "wall_s", "stage_s", "path", "checkpoint", "date", "git_commit", "wall_time_s",
                 "fingerprint"}
 EXACT, WITHIN, BEYOND, STALE, NEW = "exact", "within", "beyond", "stale", "not committed"
+# the line of a file this build did not regenerate and nobody said why: the committed file itself
+SAME_FILE = ("not regenerated here: this build's file is the committed one itself (the same numbers, "
+             "provenance and date)")
 
 
 class CitationError(ValueError):
@@ -252,7 +255,8 @@ def cite(rel: str, new: dict, reader, old: dict | None = None, profile: str = "b
     its intervals on another fingerprint; `new` where nothing is committed or the committed file
     is stale on its own fingerprint. Raises CitationError on a rebuild beyond the intervals.
     `reused`: `new` was not regenerated but reused (`training.reuse`): the line says so, with this
-    text, instead of "regenerated here".
+    text, instead of "regenerated here"; where `new` equals `old` with the same provenance (a rerun
+    would have its own date), it says SAME_FILE (the report's lines for files a chapter reused).
     """
     old = committed(rel) if old is None else old
     if old is None:
@@ -262,6 +266,9 @@ def cite(rel: str, new: dict, reader, old: dict | None = None, profile: str = "b
         raise CitationError(f"{rel}: {c['line']}; the committed results cannot be cited for this code: "
                             f"regenerate them on the committed fingerprint and commit them")
     shown = new if c["status"] == STALE else old
+    if reused is None and c["status"] == EXACT and isinstance(new.get("provenance"), dict) \
+            and new["provenance"] == old.get("provenance"):   # a rerun writes its own date and wall time
+        reused = SAME_FILE
     if reused is not None:   # nothing was regenerated: say what stands for the rerun
         line = f"{reused[0].upper()}{reused[1:]}" + ("" if c["status"] == EXACT else f"; this build's file: {c['line']}")
         return shown, f"Cited: {provenance_line(old, rel)}. {line}."
