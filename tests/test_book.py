@@ -56,7 +56,9 @@ def test_panels_returns_n_axes_and_removes_the_rest():
 
     fig, axes = plotting.panels(5, panel_size=(4.0, 3.0))
     assert len(axes) == 5 and len(fig.axes) == 5
-    assert tuple(fig.get_size_inches()) == (12.0, 6.0)
+    # PAGE_WIDTH (6.8 in) wide whatever the columns; each panel keeps panel_size's 4:3 aspect
+    w, h = fig.get_size_inches()
+    assert w == plotting.PAGE_WIDTH == 6.8 and h == pytest.approx(2 * (6.8 / 3) * 3 / 4)
     assert {ax.get_subplotspec().get_gridspec().ncols for ax in axes} == {3}
     plt.close(fig)
     with pytest.raises(ValueError):

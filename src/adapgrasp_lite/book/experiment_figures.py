@@ -158,7 +158,7 @@ def learning_curves(profile: str):
     for a, t in zip(ax, ("validation GP (%)", "validation FW-MAE (px)")):
         a.set(xlabel="epoch", ylabel=t)
         a.grid(alpha=0.3)
-    ax[0].legend(fontsize=8)
+    ax[0].legend(fontsize=9)
     fig.tight_layout()
     return fig
 
@@ -181,11 +181,14 @@ def rgbd(rgb, depth, instances):
 
 
 def candidates(rgb, cands, best):
-    """All candidates (K, 7) in GAW colour on the RGB image, and the best one (7,) with its jaws."""
-    fig, ax = plotting.panels(2, panel_size=(5.5, 4.0))
+    """All candidates (K, 7) in GAW colour on the RGB image, and the best one (7,) with its jaws;
+    both panels cropped to the candidates' corners (40 px around, 4:3), not the whole frame."""
+    fig, ax = plotting.panels(2, panel_size=(4.0, 3.0))
+    corners = G.to_corners(np.vstack([cands, best[None]])[:, :5]).reshape(-1, 2)
     for a in ax:
         a.imshow(rgb)
         a.axis("off")
+        plotting.crop_to(a, corners, rgb.shape)
     G.plot_grasps(ax[0], cands, show_fgw=False)
     G.plot_grasps(ax[1], best[None], linewidth=2)
     ax[0].set_title("candidates (colour = GAW)")
@@ -225,7 +228,7 @@ def grasp_frames(frames, trace, damage_force: float):
     ax[-1].plot(t, f[:, 1], label="finger 2")
     ax[-1].axhline(damage_force, color="C3", ls="--", label="damage limit")
     ax[-1].set(xlabel="time (s)", ylabel="force (N)")
-    ax[-1].legend(fontsize=7)
+    ax[-1].legend(fontsize=9)
     fig.tight_layout()
     return fig
 
@@ -237,7 +240,7 @@ def per_category(t5: dict):
     """Table V's success (%) per category, without and with FGW & GAW (* = held out)."""
     names = list(t5["per_category"]["with"])
     unseen = {catalogue.CATEGORY_NAMES[i] for i in catalogue.UNSEEN_IDS}
-    fig, ax = plt.subplots(figsize=(13, 3.6))
+    fig, ax = plt.subplots(figsize=(plotting.PAGE_WIDTH, 3.6))
     x = np.arange(len(names))
     for k, v in enumerate(("without", "with")):
         acc = [t5["per_category"][v][n]["accuracy"] for n in names]
@@ -364,13 +367,13 @@ def table1_vs_paper(t1: dict, paper: dict, profile: str):
     bars = {"paper (GR-ConvNet, real robot)": [10 * np.mean(paper[k]) for k, _ in TABLE1_KEYS]}
     for name, m in t1["models"].items():
         bars[f"{name} ({profile})"] = [m["overall"][k] for k, _ in TABLE1_KEYS]
-    fig, ax = plt.subplots(figsize=(9, 3.5))
+    fig, ax = plt.subplots(figsize=(plotting.PAGE_WIDTH, 3.4))
     w = 0.8 / len(bars)
     for j, (label, vals) in enumerate(bars.items()):
         ax.bar(np.arange(4) + j * w, vals, w, label=label)
     ax.set_xticks(np.arange(4) + w * (len(bars) - 1) / 2, [k[1] for k in TABLE1_KEYS])
     ax.set_ylabel("%")
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=9)
     ax.grid(axis="y", alpha=0.3)
     fig.tight_layout()
     return fig

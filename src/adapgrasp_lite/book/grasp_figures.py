@@ -6,7 +6,8 @@ those of `adapgrasp_lite.core.grasp`: pixels of the original image for positions
 radians for angles, grasps as (K, 7) arrays (x, y, w, h, theta, fgw, gaw) and rotated
 rectangles as (K, 5) arrays (x, y, w, h, theta). Each function that draws returns the
 matplotlib Figure and leaves `plt.show()` to the chapter. Rows of panels come from
-`adapgrasp_lite.util.plotting.panels` (at most three per row, about 13 inches wide).
+`adapgrasp_lite.util.plotting.panels` (at most three per row, `plotting.PAGE_WIDTH` = 6.8
+inches wide).
 """
 from __future__ import annotations
 
@@ -24,13 +25,13 @@ from adapgrasp_lite.util import plotting
 # 01: the grasp representation
 def annotated_grasp(g):
     """One grasp g (7,) or (1, 7), px and rad, drawn large: corners p0..p3, w, h, theta and
-    the final jaws. Returns the Figure (6.5 x 5 inches, 150 x 120 px around the centre)."""
+    the final jaws. Returns the Figure (6.8 x 5.2 inches, 150 x 120 px around the centre)."""
     g = grasp.as_grasps(g)
     x, y, w, h, t, _, _ = g[0]
     corners, jaws = grasp.to_corners(g)[0], grasp.jaw_segments(g)[0]
     centre = np.array([x, y])
     u, v = np.array([np.cos(t), np.sin(t)]), np.array([-np.sin(t), np.cos(t)])
-    fig, ax = plt.subplots(figsize=(6.5, 5))
+    fig, ax = plt.subplots(figsize=(plotting.PAGE_WIDTH, 5.2))
     grasp.plot_grasps(ax, g, linewidth=2)
     for k, p in enumerate(corners):
         d = (p - centre) / np.linalg.norm(p - centre)
@@ -93,7 +94,7 @@ def two_styles(image, g, titles=("Cornell style", "AdapGrasp style (FGW jaws, GA
         com: optional centre of mass (2,) px, marked on the right panel.
         legend: whether to add the legend of the four GAW levels.
     Returns:
-        the Figure (two panels, 13 x 5 inches).
+        the Figure (two panels, 6.8 inches wide).
     """
     fig, axes = plotting.panels(2, panel_size=(6.5, 5))
     for ax, title in zip(axes, titles):
@@ -110,7 +111,7 @@ def two_styles(image, g, titles=("Cornell style", "AdapGrasp style (FGW jaws, GA
         levels = grasp.GAW_LEVELS
         axes[1].legend([Line2D([], [], color=c, lw=3) for c in grasp.gaw_color(levels)],
                        [f"GAW {v} (rank {r})" for v, r in zip(levels, grasp.gaw_to_rank(levels))],
-                       loc="lower left", fontsize=8, framealpha=0.9)
+                       loc="lower left", fontsize=9, framealpha=0.9)
     fig.tight_layout()
     return fig
 
@@ -173,7 +174,7 @@ def rotation_sweep(shapes=((100, 12), (80, 30), (60, 50))):
     from adapgrasp_lite.core import metrics
 
     dtheta = np.radians(np.arange(0, 91, 1.0))
-    fig, ax = plt.subplots(figsize=(7, 3.8))
+    fig, ax = plt.subplots(figsize=(plotting.PAGE_WIDTH, 3.7))
     largest = {}
     for w, h in shapes:
         turned = np.zeros((len(dtheta), 5))
@@ -232,7 +233,7 @@ def synthetic_detections(seed=2, n_images=40):
 def pr_figure(curve, at, threshold=0.5):
     """Precision-recall and GP / recall against the score threshold: `curve` from
     `metrics.pr_curve` ((T,) fractions), `at` from `metrics.evaluate` at `threshold` (marked).
-    Returns the Figure (two panels, 11 x 3.8 inches)."""
+    Returns the Figure (two panels, 6.8 inches wide)."""
     fig, axes = plotting.panels(2, panel_size=(5.5, 3.8))
     axes[0].plot(curve["recall"], curve["precision"], "-", color="tab:blue")
     axes[0].plot(at["recall"], at["gp"], "o", color="tab:red", label=f"threshold {threshold}")
@@ -275,7 +276,7 @@ def raster_errors(scales, n_per_scale, base, seed=0, shape=(480, 640)):
 
 def raster_error_figure(sizes, errors):
     """Mean and max rasterisation error (S, n) against the jaw size h (S,) px, log-log."""
-    fig, ax = plt.subplots(figsize=(6.5, 3.8))
+    fig, ax = plt.subplots(figsize=(plotting.PAGE_WIDTH, 4.0))
     ax.plot(sizes, errors.mean(axis=1), "o-", label="mean |raster - exact|")
     ax.plot(sizes, errors.max(axis=1), "s--", label="max |raster - exact|")
     ax.set_xscale("log")
@@ -347,7 +348,7 @@ def dataset_samples(root, n=4):
         root: the dataset folder (train_img/, train_label/, train_scene/, train_depth/,
             train_mask/).
     Returns:
-        the Figure (two rows of three panels, 12.9 x 6.8 inches).
+        the Figure (two rows of three panels, 6.8 inches wide).
     """
     import cv2
 
@@ -373,19 +374,44 @@ def dataset_samples(root, n=4):
     return fig
 
 
-def validation_bars(res, conditions):
-    """Success rate (fraction) per category, one bar per condition of `conditions`, from the
-    output `res` of `synth.validate.validate`. Returns the Figure (12 x 3.6 inches)."""
+OUTCOME_LETTERS = {"damaged": "D", "unstable": "U"}
+
+
+def validation_cells(res, conditions):
+    """The heatmap's numbers from `synth.validate.validate`'s output `res`: (rates, labels) with
+    rates (categories, conditions) the success fraction of each cell and labels the same shape
+    of strings "successes/trials", followed by " D<n>" and " U<n>" for the damaged and unstable
+    trials where there are any."""
     trials = res["trials"]
     names = list(res["counts"])
-    x, wbar = np.arange(len(names)), 0.8 / len(conditions)
-    fig, ax = plt.subplots(figsize=(12, 3.6))
-    for j, k in enumerate(conditions):
-        rate = [res["counts"][nm][k]["success"] / trials for nm in names]
-        ax.bar(x + j * wbar, rate, wbar, label=k)
-    ax.set_xticks(x + 0.4 - wbar / 2, names, rotation=60, ha="right", fontsize=8)
-    ax.set(ylabel="success rate",
-           title=f"Validation: {trials} trial(s) per category and condition, seed {res['seed']}")
-    ax.legend(fontsize=8, ncol=5, loc="lower left")
+    rates = np.array([[res["counts"][nm][k]["success"] / trials for k in conditions] for nm in names])
+    labels = [[f"{res['counts'][nm][k]['success']}/{trials}"
+               + "".join(f" {letter}{res['counts'][nm][k][o]}" for o, letter in OUTCOME_LETTERS.items()
+                         if res["counts"][nm][k][o])
+               for k in conditions] for nm in names]
+    return rates, labels
+
+
+def validation_heatmap(res, conditions):
+    """The simulator check of chapter 03 as a heatmap: one row per category, one column per
+    condition of `conditions`, coloured by the success rate (red 0 to green 1) and annotated
+    with `validation_cells`' "successes/trials D<damaged> U<unstable>". Returns the Figure
+    (PAGE_WIDTH wide, 0.3 in per category)."""
+    rates, labels = validation_cells(res, conditions)
+    names = list(res["counts"])
+    fig, ax = plt.subplots(figsize=(plotting.PAGE_WIDTH, 1.6 + 0.3 * len(names)))
+    cmap = plt.get_cmap("RdYlGn")
+    im = ax.imshow(rates, cmap=cmap, vmin=0.0, vmax=1.0, aspect="auto")
+    for i, row in enumerate(labels):
+        for j, text in enumerate(row):
+            r, g, b, _ = cmap(rates[i, j])
+            ink = "white" if 0.299 * r + 0.587 * g + 0.114 * b < 0.5 else "black"
+            ax.text(j, i, text, ha="center", va="center", fontsize=9, color=ink)
+    ax.set_xticks(range(len(conditions)), conditions, rotation=20, ha="right")
+    ax.set_yticks(range(len(names)), names)
+    ax.tick_params(length=0)
+    ax.set_title(f"Success per category and condition: {res['trials']} trial(s) each, seed {res['seed']}\n"
+                 f"(D = damaged, U = unstable)")
+    fig.colorbar(im, ax=ax, fraction=0.04, pad=0.02, label="success rate")
     fig.tight_layout()
     return fig

@@ -55,7 +55,7 @@ def cost_heatmap(cost, rows, cols, pred_idx, tgt_idx):
     """
     plt = _plt()
     sub = _np(cost)[rows][:, cols]
-    fig, ax = plt.subplots(figsize=(min(14, 3 + 0.28 * sub.shape[1]), 7))
+    fig, ax = plt.subplots(figsize=(plotting.PAGE_WIDTH, 6.0))
     im = ax.imshow(sub, cmap="viridis_r", aspect="auto")
     rank_q = {int(q): r for r, q in enumerate(rows)}
     rank_t = {int(t): c for c, t in enumerate(cols)}
@@ -100,12 +100,15 @@ def grasp_sets(image, sets, links=None):
             by a cyan line in the last panel (a prediction and its matched ground truth).
     """
     plt = _plt()
-    fig, axes = plotting.panels(len(sets), panel_size=(6.5, 5))
+    fig, axes = plotting.panels(len(sets), panel_size=(4.0, 3.0))
+    drawn = [grasp.to_corners(np.asarray(g)[:, :5]).reshape(-1, 2) for g, _ in sets if len(g)]
+    corners = np.vstack(drawn) if drawn else np.zeros((0, 2))
     for ax, (g, title) in zip(axes, sets):
         ax.imshow(image)
         ax.axis("off")
         ax.set_title(title)
         grasp.plot_grasps(ax, g, linewidth=0.8)
+        plotting.crop_to(ax, corners, np.shape(image))   # every panel the same box: the grasps' own
     if links is not None:
         for p, g in zip(*links):
             axes[-1].plot([p[0], g[0]], [p[1], g[1]], color="cyan", lw=0.8)
@@ -129,7 +132,7 @@ def _label_panel(ax, image, g0, half, names, clean_name, n):
     ax.set_title(f"(b) label noise (clean: {clean_name})", fontsize=10)
     for k in range(n):
         for col, kk, colour in ((0.03, k, "lime"), (0.52, n + k, "red")):
-            ax.text(col, 0.95 - 0.055 * k, names[kk], transform=ax.transAxes, fontsize=7,
+            ax.text(col, 0.95 - 0.055 * k, names[kk], transform=ax.transAxes, fontsize=9,
                     color=colour, va="top", family="monospace",
                     bbox=dict(fc="black", alpha=0.5, pad=0.5, lw=0))
 
@@ -142,7 +145,7 @@ def _gaw_panel(ax, gaw, clean, n):
     ax.plot(gaw[n:], np.full(len(gaw) - n, 0.0), "o", color="tab:red", label="negative")
     ax.axvline(clean, color="k", lw=2, label="clean")
     ax.set(xlim=(0, 1), ylim=(-1, 2), yticks=[], xlabel="GAW")
-    ax.legend(fontsize=7, loc="upper left")
+    ax.legend(fontsize=9, loc="upper left")
 
 
 def five_noises(image, clean, noised, names, clean_name, width, height):
@@ -199,7 +202,7 @@ def noise_histograms(series, positive):
         ax.hist(v[~pos], bins=30, color="tab:red", alpha=0.7, label="negative")
         ax.axvline(b, color="k", ls="--", lw=1)
         ax.set_title(name, fontsize=10)
-    axes[0].legend(fontsize=8)
+    axes[0].legend(fontsize=9)
     plt.tight_layout()
     plt.show()
 
@@ -213,7 +216,7 @@ def dn_mask(mask, pad_size: int, num_groups: int):
         num_groups: number of noise groups.
     """
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(6.5, 6.5))
+    fig, ax = plt.subplots(figsize=(plotting.PAGE_WIDTH, plotting.PAGE_WIDTH))
     ax.imshow(_np(mask), cmap="gray_r", interpolation="nearest")
     s = pad_size // max(num_groups, 1)
     for gi in range(num_groups + 1):
@@ -253,7 +256,7 @@ def focal_curves(focal_loss, gammas=(0.0, 0.5, 1.0, 2.0, 5.0)):
     axes[1].set(xlabel="predicted p", ylabel="loss", ylim=(0, 1.5),
                 title="AdapGraspNet's setting: gamma = 2")
     for ax in axes:
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=9)
     plt.tight_layout()
     plt.show()
 
@@ -279,7 +282,7 @@ def angle_loss_curves(periodic, naive, targets_deg=(0.0, -80.0)):
         ax.axvline(target_deg, color="k", lw=0.8)
         ax.set(xlabel="predicted angle (deg)", ylabel="loss (normalised)",
                title=f"ground truth at {target_deg:g} deg")
-        ax.legend(fontsize=8)
+        ax.legend(fontsize=9)
     plt.tight_layout()
     plt.show()
 
@@ -292,10 +295,10 @@ def angle_paths(paths: dict, target_deg: float):
         target_deg: the ground truth, drawn as a dotted line.
     """
     plt = _plt()
-    fig, ax = plt.subplots(figsize=(7, 3.6))
+    fig, ax = plt.subplots(figsize=(plotting.PAGE_WIDTH, 3.5))
     for name, path in paths.items():
         ax.plot(path, ".", ms=3, label=name)
     ax.axhline(target_deg, color="k", lw=0.8, ls=":")
     ax.set(xlabel="Adam step", ylabel="predicted angle (deg)", ylim=(-92, 92))
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=9)
     plt.show()

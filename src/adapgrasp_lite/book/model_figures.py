@@ -52,7 +52,7 @@ def learning_curves(rows):
         for k in keys:
             if k in rows[0]:
                 a.plot(ep, [r[k] for r in rows], marker="o", label=k)
-        a.legend(fontsize=8)
+        a.legend(fontsize=9)
     ax[0].set(xlabel="epoch", ylabel="loss", title="training loss (Eq. 2)")
     ax[1].set(xlabel="epoch", title="terms of the final layer")
     val = [r.get("val", {}) for r in rows]
@@ -63,8 +63,8 @@ def learning_curves(rows):
     twin.plot(ep, mae, "k--", marker="x", label="FW-MAE (px)")
     ax[2].set(xlabel="epoch", ylabel="%", title="validation (threshold 0.5)")
     twin.set_ylabel("FW-MAE (px)")
-    ax[2].legend(loc="lower left", fontsize=8)
-    twin.legend(loc="upper right", fontsize=8)
+    ax[2].legend(loc="lower left", fontsize=9)
+    twin.legend(loc="upper right", fontsize=9)
     fig.tight_layout()
     return fig
 
@@ -95,7 +95,7 @@ def profile_curves(curves, bench, profile: str):
     for row, label in enumerate(("val GP (%)", "val recall (%)")):
         ax[2 * row].set(xlabel="images seen (thousands)", ylabel=label)
         ax[2 * row + 1].set(xlabel="CPU-minutes (one thread)")
-    ax[1].legend(fontsize=8, loc="lower right")
+    ax[1].legend(fontsize=9, loc="lower right")
     fig.suptitle(f"learning curves of the {profile} profile's runs (score >= 0.5)")
     fig.tight_layout()
     return fig
@@ -157,7 +157,7 @@ def search_figure(search, control: str = "cpu-b4"):
             a.plot(x, [_nan_pct(p["eval"][key]) for p in pts], style, marker="o", label=label)
     for a, (_, name) in zip(ax, SEARCH_KEYS):
         a.set(xlabel="CPU-minutes (one thread)", ylabel=name)
-    ax[0].legend(fontsize=8)
+    ax[0].legend(fontsize=9)
     fig.suptitle("recipe search on 300 images of seed 4242 (dashed: the control)")
     fig.tight_layout()
     return fig

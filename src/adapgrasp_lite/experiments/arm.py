@@ -384,7 +384,7 @@ def frame_strip(frames, columns: int = 3, path=None):
         ax.axis("off")
     for ax, f in zip(axes, frames):
         ax.imshow(f.image)
-        ax.set_title(f.caption, fontsize=8)
+        ax.set_title(f.caption, fontsize=9)
     fig.tight_layout()
     if path is not None:
         with fileio.atomic_path(path) as tmp:

@@ -532,7 +532,7 @@ def plot_table3(res: dict, axes=None):
     import matplotlib.pyplot as plt
 
     if axes is None:
-        _, axes = plt.subplots(1, 2, figsize=(10, 3.6))
+        _, axes = plt.subplots(1, 2, figsize=(6.8, 3.2))   # util.plotting.PAGE_WIDTH
     x = [r["paper_epoch"] for r in res["rows"]]
     for ax, k in zip(axes, ("gp", "fw_mre")):
         for arm, col, name in (("dn", "tab:green", "with noise queries"), ("no_dn", "tab:red", "without")):
@@ -546,7 +546,7 @@ def plot_table3(res: dict, axes=None):
         ax.set_xlabel(f"epoch, paper scale (ours: {res['rows'][-1]['epochs']} epochs in all)")
         ax.set_ylabel(COLUMNS[k][0])
         ax.grid(alpha=0.3)
-    axes[0].legend(fontsize=8)
+    axes[0].legend(fontsize=9)
     return axes
 
 
@@ -555,7 +555,7 @@ def plot_pr_curves(res: dict, ax=None):
     import matplotlib.pyplot as plt
 
     if ax is None:
-        _, ax = plt.subplots(figsize=(5, 3.8))
+        _, ax = plt.subplots(figsize=(6.8, 4.4))   # util.plotting.PAGE_WIDTH
     for r in res["rows"]:
         pr = r["runs"][0].get("pr_curve")
         if not pr:
@@ -569,7 +569,7 @@ def plot_pr_curves(res: dict, ax=None):
     ax.set_ylabel("GP (%)")
     ax.set_title("score threshold 0 -> 1 (dot: 0.5)", fontsize=9)
     ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
+    ax.legend(fontsize=9)
     return ax
 
 
@@ -609,10 +609,11 @@ def example_predictions(profile: str, n_images: int = 3, seed: int = 0, threshol
     return images, gts, preds
 
 
-def plot_predictions(images, gts, preds: dict, size: float = 3.6):
+def plot_predictions(images, gts, preds: dict):
     """A grid: one row per source (the labels, then each model), one column per image (at most three).
 
     Each panel draws the grasps in GAW colours with FGW jaws; the row's name is in each title.
+    The grid is `plotting.PAGE_WIDTH` wide, each panel 4:3 like the 640 x 480 images.
     """
     import matplotlib.pyplot as plt
 
@@ -621,8 +622,8 @@ def plot_predictions(images, gts, preds: dict, size: float = 3.6):
 
     images = list(images)[:plotting.MAX_COLUMNS]
     rows = ["labels"] + list(preds)
-    fig, axes = plt.subplots(len(rows), len(images), figsize=(size * 1.33 * len(images), size * len(rows)),
-                             squeeze=False)
+    fig, axes = plt.subplots(len(rows), len(images), squeeze=False,
+                             figsize=plotting.panels_figsize(len(rows) * len(images), len(images), (4, 3)))
     for j, im in enumerate(images):
         for i, c in enumerate(rows):
             ax = axes[i, j]

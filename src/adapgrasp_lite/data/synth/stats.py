@@ -82,7 +82,7 @@ def plot(c: dict, axes=None):
     import matplotlib.pyplot as plt
 
     if axes is None:  # the 22 categories get the whole width; the two small panels share a row below
-        fig = plt.figure(figsize=(11, 7.6))
+        fig = plt.figure(figsize=(6.8, 6.2))   # util.plotting.PAGE_WIDTH: the book page
         gs = fig.add_gridspec(2, 2, height_ratios=[1, 1])
         axes = [fig.add_subplot(gs[1, 0]), fig.add_subplot(gs[0, :]), fig.add_subplot(gs[1, 1])]
     else:
@@ -92,7 +92,7 @@ def plot(c: dict, axes=None):
     axes[0].set(xlabel="objects per image", ylabel="images", title="(f) object number")
     names = list(c["per_category"])
     axes[1].bar(range(len(names)), [c["per_category"][n]["objects"] for n in names], color="tab:orange")
-    axes[1].set_xticks(range(len(names)), names, rotation=60, ha="right", fontsize=8)
+    axes[1].set_xticks(range(len(names)), names, rotation=60, ha="right", fontsize=9)
     axes[1].set(ylabel="objects", title="(g) object category")
     levels = list(c["gaw"])
     axes[2].bar(levels, [c["gaw"][v] for v in levels], color=G.gaw_color([float(v) for v in levels]))
