@@ -138,7 +138,7 @@ def _verdicts(report):
 
 
 def test_report_verdicts_follow_the_intervals(project):
-    from adapgrasp_lite.book import report
+    from adapgrasp_lite.book import report, report_claims
 
     # FW-MAE 2.5 vs 6.5 px, sd 2 over 100 correct predictions each: Welch interval far below zero;
     # FW-MRE 50.0 vs 43.7 % with sd 30 % over 100: the difference holds zero
@@ -160,7 +160,7 @@ def test_report_verdicts_follow_the_intervals(project):
     assert v["adapgrasp/table2/highest-gp"] == "inconclusive"
     assert v["adapgrasp/table5/fgw-gaw-raise-success"] == "supported"   # 60/100 vs 40/100: [+6.2, +32.6]
     assert v["adapgrasp/table4/success-level"] == "not comparable"  # no results file
-    assert len(r["claims"]) == len(set(v)) and set(v.values()) <= set(report.VERDICTS)
+    assert len(r["claims"]) == len(set(v)) and set(v.values()) <= set(report_claims.VERDICTS)
     gp = next(n for n in r["numbers"] if n["id"] == "AdapGrasp Table II/AdapGraspNet/GP (%)")
     assert gp["paper"] == 1.0 and gp["ours"] == 32.0 and gp["difference"] == pytest.approx(31.0)
     # the Wilson interval of 32/100 (by hand: (p + z^2/2n -+ z sqrt(p(1-p)/n + z^2/4n^2)) / (1 + z^2/n))

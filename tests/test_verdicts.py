@@ -219,7 +219,7 @@ def test_results_without_per_image_counts_name_the_command_that_regenerates_them
 
 
 def test_a_model_without_a_value_is_not_comparable_not_left_out(project):
-    from adapgrasp_lite.book import report
+    from adapgrasp_lite.book import report, report_claims
 
     def method(name, gp, k, n):
         return {"method": name, "paper": {"gp": 1.0}, "ours": {"gp": {"mean": gp, "std": None, "n": int(gp is not None)}},
@@ -231,10 +231,10 @@ def test_a_model_without_a_value_is_not_comparable_not_left_out(project):
     f.write_text(json.dumps({"table": "table2", "units": {}, "rows": rows, "provenance": {}}))
     c = next(c for c in report.build("book")["claims"] if c["id"] == "adapgrasp/table2/highest-gp")
     assert c["verdict"] == "not comparable" and "GG-CNN-M has no value: not comparable" in c["evidence"]
-    assert report.combine([ci.SUPPORTED, report.NOT_COMPARABLE]) == report.NOT_COMPARABLE
-    assert report.combine([ci.CONTRADICTED, report.NOT_COMPARABLE]) == ci.CONTRADICTED
-    assert report.combine([ci.SUPPORTED, ci.SUPPORTED]) == ci.SUPPORTED
-    assert report.combine([]) == report.NOT_COMPARABLE
+    assert report_claims.combine([ci.SUPPORTED, report_claims.NOT_COMPARABLE]) == report_claims.NOT_COMPARABLE
+    assert report_claims.combine([ci.CONTRADICTED, report_claims.NOT_COMPARABLE]) == ci.CONTRADICTED
+    assert report_claims.combine([ci.SUPPORTED, ci.SUPPORTED]) == ci.SUPPORTED
+    assert report_claims.combine([]) == report_claims.NOT_COMPARABLE
 
 
 # --- 3. no t interval for n < 5 ------------------------------------------------------------------

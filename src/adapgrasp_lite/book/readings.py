@@ -25,7 +25,9 @@ import math
 from adapgrasp_lite.core import intervals as ci
 from adapgrasp_lite.core.intervals import CONTRADICTED, INCONCLUSIVE, SUPPORTED
 from adapgrasp_lite.book import report as R
-from adapgrasp_lite.experiments import adapgrasp_sim as experiments
+from adapgrasp_lite.book.report_claims import combine, diff_text
+from adapgrasp_lite.book.report_numbers import figure_counts, safety1_counts
+from adapgrasp_lite.experiments import adapgrasp_sim as experiments, clutter
 
 # what a verdict says of the paper's direction, in a sentence
 DIRECTION = {SUPPORTED: "the paper's direction, beyond the sampling noise",
@@ -36,8 +38,8 @@ RECIPE_KEYS = ("profile", "preset", "epochs", "dn", "dataset")
 
 
 def _diff(d: dict, unit: str = " pts") -> str:
-    """'+6.4 pts [-2.7, +15.3]' (the report's format: `report._diff_text`)."""
-    return R._diff_text(d, unit)
+    """'+6.4 pts [-2.7, +15.3]' (the report's format: `report_claims.diff_text`)."""
+    return diff_text(d, unit)
 
 
 def _holds_zero(d: dict) -> str:
@@ -145,7 +147,7 @@ def fig6(f6: dict, oracle: dict | None = None) -> str:
     """Chapter 10's reading of Fig. 6: lifted-and-held with GAW against without (interval,
     verdict), what ordering by GAW does on its own (with GAW against GAW ignored, the same
     model), how hard the grasps with GAW squeeze against those without, and the control."""
-    c = R._figure_counts(f6)
+    c = figure_counts(f6)
     a, b, g = c["with GAW"], c["without GAW"], c["GAW ignored"]
     d = ci.rate_difference(a["success"], a["trials"], b["success"], b["trials"])
     v = ci.verdict(d["lo"], d["hi"])
@@ -161,7 +163,7 @@ def fig6(f6: dict, oracle: dict | None = None) -> str:
           f"GAW is below the force-closing one on {len(weaker)} of {len(objs)} objects"
           + _pairs(weaker, pk, "with GAW", pk, "without GAW") + ".")
     if oracle is not None:
-        co = R._figure_counts(oracle)
+        co = figure_counts(oracle)
         oa, ob = co["with GAW"], co["without GAW"]
         do = ci.rate_difference(oa["success"], oa["trials"], ob["success"], ob["trials"])
         vo = ci.verdict(do["lo"], do["hi"])
@@ -298,12 +300,12 @@ def depth_prioritization(t1: dict, profile: str = "book") -> str:
     detectors (its G-Acc against theirs, the paper's)."""
     rep = R.report_of(f"results/{profile}/safety_table1.json", t1, profile) or {}
     verdict = {c["id"]: c["verdict"] for c in rep.get("claims", [])}
-    paper = {k: 10.0 * sum(v) / len(v) for k, v in R.clutter.PAPER_TABLE1.items()}
+    paper = {k: 10.0 * sum(v) / len(v) for k, v in clutter.PAPER_TABLE1.items()}
     rows = []
     for name, m in t1["models"].items():
-        (a, na), (b, nb) = R.safety1_counts(m, "gc_r"), R.safety1_counts(m, "dpgc_r")
+        (a, na), (b, nb) = safety1_counts(m, "gc_r"), safety1_counts(m, "dpgc_r")
         dc = ci.rate_difference(a, na, b, nb)
-        (a2, na2), (b2, nb2) = R.safety1_counts(m, "dpg_acc"), R.safety1_counts(m, "g_acc")
+        (a2, na2), (b2, nb2) = safety1_counts(m, "dpg_acc"), safety1_counts(m, "g_acc")
         da = ci.rate_difference(a2, na2, b2, nb2)
         rows.append((name, dc, da, m["overall"]))
     s = [f"**Safety Table I, read.** The paper's GR-ConvNet collided in {paper['gc_r']:.0f} % of its attempts "
@@ -316,10 +318,10 @@ def depth_prioritization(t1: dict, profile: str = "book") -> str:
                  f"{_compare(da['value'], 0, 'more', 'fewer', 'as many')} by {_diff(da)} ({_holds_zero(da)}).")
     cut = [ci.verdict(dc["lo"], dc["hi"]) for _, dc, _, _ in rows]
     raised = [ci.verdict(da["lo"], da["hi"]) for _, _, da, _ in rows]
-    s.append(f"The report judges \"depth prioritization cuts collisions\" **{verdict.get(DP_COLLISIONS, R.combine(cut))}** "
-             f"and \"depth prioritization raises grasp accuracy\" **{verdict.get(DP_ACCURACY, R.combine(raised))}**.")
+    s.append(f"The report judges \"depth prioritization cuts collisions\" **{verdict.get(DP_COLLISIONS, combine(cut))}** "
+             f"and \"depth prioritization raises grasp accuracy\" **{verdict.get(DP_ACCURACY, combine(raised))}**.")
     # the geometric reference is the detector of the file whose path is clutter's REFERENCE
-    ref = next((r for r in rows if t1["models"][r[0]].get("detector") == R.clutter.REFERENCE), None)
+    ref = next((r for r in rows if t1["models"][r[0]].get("detector") == clutter.REFERENCE), None)
     learned = [r for r in rows if r is not ref]
     if any(v == SUPPORTED for v in cut) and not all(v == SUPPORTED for v in raised):
         s.append("Fewer collisions did not buy grasped objects here: a collision is not what fails most of these "
