@@ -56,5 +56,31 @@ def test_demo_runs_to_an_empty_table_with_frames():
     assert r.cleared and r.remaining == 0 and r.stop_reason == "table empty"
     assert sum(g["success"] for g in r.grasps) == 2
     assert len(r.frames) >= 2 + 3 * len(r.grasps) and r.frames[0].image.shape == (240, 320, 3)
+    assert all(a.t < b.t for a, b in zip(r.frames, r.frames[1:]))   # simulated time moves on
     fig = arm.frame_strip(r.frames)
-    assert len(fig.axes) >= len(r.frames)
+    assert len(fig.axes) == len(arm.distinct_frames(r.frames)) <= len(r.frames)
+
+
+def _frame(value, caption, t, shape=(24, 32, 3)):
+    return arm.DemoFrame(np.full(shape, value, np.uint8), caption, t)
+
+
+def test_the_strip_drops_frames_that_repeat_the_one_before():
+    """A frame within SAME_FRAME (mean |difference|) of the last kept one is dropped: 32 levels
+    in one pixel of 768 (mean 0.04) is no new frame, 2 levels everywhere is; the last frame (the
+    end) always stays; the titles carry the time."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    near = _frame(10, "pre-grasp again", 1.0)
+    near.image[0, 0] = 42   # 32 levels in 1 of 768 pixels: mean 0.04
+    frames = [_frame(10, "start", 0.0), near, _frame(12, "closed", 2.0), _frame(12, "lifted", 3.0),
+              _frame(12, "end: table empty", 4.0)]
+    kept = arm.distinct_frames(frames)
+    assert [f.caption for f in kept] == ["start", "closed", "end: table empty"]
+    assert [f.caption for f in arm.distinct_frames(frames, threshold=0.01)] == [
+        "start", "pre-grasp again", "closed", "end: table empty"]
+    assert arm.distinct_frames([]) == []
+    fig = arm.frame_strip(frames)
+    assert [a.get_title() for a in fig.axes if a.get_title()] == [
+        "t = 0.0 s: start", "t = 2.0 s: closed", "t = 4.0 s: end: table empty"]

@@ -128,3 +128,30 @@ def test_annotation_error_is_zero_for_the_oracle_and_counts_a_shift():
     e2 = X.annotation_error(moved)
     assert e2["centre_px"] <= 3.0 + 1e-9 and e2["angle_deg"] <= 10.0 + 1e-9
     assert X.annotation_error({"outcome": "no_grasp"}) is None
+
+
+def _fig5_trial(obj, col, seed, forces):
+    trace = [{"t": 0.01 * k, "force": [f, f]} for k, f in enumerate(forces)]
+    return {"label": f"{obj}|{col}", "seed": seed, "outcome": "success", "trace": trace, "rgb": np.zeros(1),
+            "prediction": {}, "sim": {"peak_force": max(forces)}}
+
+
+def test_fig5_shows_for_each_object_a_trial_whose_fingers_touched_it():
+    """The apple's first trial missed in one column (a flat 0 N trace), its second touched in all
+    three: the row shows the second, and only the shown trials keep their trace and image. The
+    cup's first trial touched everywhere: shown. Where no trial touched in every column, the one
+    that touched in the most columns is shown."""
+    cols = ["rigid", "soft", "fgw"]
+    trials = ([_fig5_trial("apple", c, 10, [0.0, 0.0] if c == "soft" else [0.0, 3.0]) for c in cols]
+              + [_fig5_trial("apple", c, 11, [0.0, 2.0]) for c in cols]
+              + [_fig5_trial("cup", c, 20, [1.0, 4.0]) for c in cols]
+              + [_fig5_trial("cup", c, 21, [1.0, 4.0]) for c in cols]
+              + [_fig5_trial("egg", c, 30, [0.0]) for c in cols]
+              + [_fig5_trial("egg", c, 31, [0.0] if c == "rigid" else [5.0]) for c in cols])
+    assert not X.touched(trials[1]) and X.touched(trials[0]) and not X.touched({"label": "a|b"})
+    shown = X.fig5_shown(trials, ["apple", "cup", "egg", "pear"], cols)
+    assert shown == {"apple": 11, "cup": 20, "egg": 31}
+    kept = X.keep_shown(trials, shown)
+    assert [r["seed"] for r in kept if "trace" in r] == [11] * 3 + [20] * 3 + [31] * 3
+    assert [r["seed"] for r in kept if "rgb" in r or "prediction" in r] == [11] * 3 + [20] * 3 + [31] * 3
+    assert [r["seed"] for r in kept] == [r["seed"] for r in trials] and all("sim" in r for r in kept)

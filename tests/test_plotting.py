@@ -125,3 +125,25 @@ def test_validation_heatmap_shows_each_cells_rate_and_failures():
     assert fig.get_size_inches()[0] == plotting.PAGE_WIDTH
     assert min(t.get_fontsize() for t in ax.texts) >= plotting.MIN_FONT_PT
     plt.close(fig)
+
+
+def test_fig5_draws_each_rows_traced_trial_and_names_a_trace_without_contact():
+    import matplotlib.pyplot as plt
+
+    from adapgrasp_lite.book import experiment_figures
+
+    def trial(obj, col, forces, traced=True):
+        r = {"label": f"{obj}|{col}", "seed": 1, "outcome": "success", "sim": {"damage_force": 5.0}}
+        if traced:
+            r["trace"] = [{"t": 0.1 * k, "force": [f, f]} for k, f in enumerate(forces)]
+        return r
+
+    f5 = {"objects": ["apple"], "columns": ["rigid", "fgw"],
+          "trials": [trial("apple", "rigid", [0.0, 2.0]), trial("apple", "rigid", [9.0], traced=False),
+                     trial("apple", "fgw", [0.0, 0.0])]}
+    fig = experiment_figures.fig5(f5)
+    titles = [a.get_title() for a in fig.axes]
+    assert titles == ["apple", "rigid: success", "fgw: success (no contact)"]
+    assert fig.get_size_inches()[0] == plotting.PAGE_WIDTH
+    assert fig.axes[1].lines[0].get_ydata().tolist() == [0.0, 2.0]   # the traced trial, not the other
+    plt.close(fig)

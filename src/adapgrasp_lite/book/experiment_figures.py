@@ -263,7 +263,11 @@ def _force_trace(ax, r):
 
 def fig5(f5: dict):
     """Fig. 5: per object its detected grasp, then each column's finger forces (N) over time
-    (s) with the damage limit dashed; two panels a row."""
+    (s) with the damage limit dashed; two panels a row. Each row draws the traced trial of its
+    object, the one `adapgrasp_sim.fig5_shown` chose because its fingers touched the object; a
+    trace without contact (no trial touched) says so in its title."""
+    from adapgrasp_lite.experiments.adapgrasp_sim import touched
+
     ncol = 1 + len(f5["columns"])
     fig, axes = plotting.panels(len(f5["objects"]) * ncol, max_columns=2, panel_size=(5.4, 3.4))
     axes = axes.reshape(len(f5["objects"]), ncol)
@@ -283,7 +287,7 @@ def fig5(f5: dict):
                 ax.set_title(f"{col}: no grasp")
                 continue
             _force_trace(ax, r)
-            ax.set_title(f"{col}: {r['outcome']}", fontsize=9)
+            ax.set_title(f"{col}: {r['outcome']}" + ("" if touched(r) else " (no contact)"), fontsize=9)
     fig.tight_layout()
     return fig
 

@@ -201,6 +201,9 @@ def fig5(model: str, trials: int = 1, workers: int = 2, seed: int = 0, progress:
 
     The same detection (the FGW model) and grasp position in every column; only the gripper and
     the closing rule change. Returns per object and column the trials (peak force, damage limit, outcome).
+    Every trial records its force trace and image; only the trial each object's row shows keeps
+    them (`fig5_shown`: the first whose fingers touched the object in every column), so the
+    figure never draws a grasp that missed while another one touched.
     """
     from adapgrasp_lite.core import catalogue as synth
 
@@ -208,10 +211,43 @@ def fig5(model: str, trials: int = 1, workers: int = 2, seed: int = 0, progress:
             "compliant, no FGW": dict(gripper="compliant", use_fgw=False),
             "compliant, FGW": dict(gripper="compliant", use_fgw=True)}
     specs = [TrialSpec(model=model, categories=(synth.category(name)["id"],), seed=_seed(seed, 300 + j, i),
-                       label=f"{name}|{col}", keep_frames=(i == 0), trace=(i == 0), **kw)
+                       label=f"{name}|{col}", keep_frames=True, trace=True, **kw)
              for j, name in enumerate(FIG5_OBJECTS) for col, kw in cols.items() for i in range(trials)]
     res = run_trials(specs, workers, progress, desc="fig5")
-    return {"columns": list(cols), "objects": list(FIG5_OBJECTS), "trials": res}
+    return {"columns": list(cols), "objects": list(FIG5_OBJECTS),
+            "trials": keep_shown(res, fig5_shown(res, FIG5_OBJECTS, list(cols)))}
+
+
+def touched(r: dict) -> bool:
+    """Whether a trial's fingers pressed on the object at some step of its force trace (N > 0)."""
+    return any(f > 0 for s in r.get("trace", ()) for f in s["force"])
+
+
+def fig5_shown(trials: list, objects, columns) -> dict:
+    """{object: the seed of the trial its Fig. 5 row shows}: the first trial (in run order) whose
+    fingers touched the object (`touched`) in every column; where none did, the one that touched
+    in the most columns (the first of those). Trials of a row share their seed across columns
+    (`label` "object|column"); an object without trials is left out."""
+    shown = {}
+    for obj in objects:
+        seeds = list(dict.fromkeys(r["seed"] for r in trials if r["label"].split("|")[0] == obj))
+        if not seeds:
+            continue
+        hits = {sd: sum(touched(r) for r in trials if r["seed"] == sd and r["label"].split("|")[0] == obj
+                        and r["label"].split("|", 1)[1] in columns) for sd in seeds}
+        shown[obj] = max(seeds, key=lambda sd: (hits[sd], -seeds.index(sd)))
+    return shown
+
+
+def keep_shown(trials: list, shown: dict) -> list:
+    """`trials` with the force trace, image and detection kept only on the trials that Fig. 5
+    shows (`shown`: {object: seed}); the others keep their outcome and numbers."""
+    out = []
+    for r in trials:
+        if shown.get(r["label"].split("|")[0]) != r["seed"]:
+            r = {k: v for k, v in r.items() if k not in ("trace", "rgb", "prediction")}
+        out.append(r)
+    return out
 
 
 def fig6(models: dict, trials: int = 1, workers: int = 2, seed: int = 0, progress: bool = True) -> dict:

@@ -33,10 +33,12 @@ DT = 1.0 / 240.0
 
 @dataclass
 class DemoFrame:
-    """One saved frame of the demo: an RGB image (H, W, 3) uint8 and what was happening."""
+    """One saved frame of the demo: an RGB image (H, W, 3) uint8, what was happening, and when
+    (`t`: simulated seconds since the demo began, the arm's steps x DT)."""
 
     image: np.ndarray
     caption: str
+    t: float = 0.0
 
 
 class Panda:
@@ -61,6 +63,7 @@ class Panda:
             p.changeDynamics(self.id, j, lateralFriction=1.5, physicsClientId=client)
         self._arm_target = list(HOME)
         self._finger_target = 0.04
+        self.steps = 0                  # simulation steps taken (x DT: simulated seconds)
 
     # --- frames -------------------------------------------------------------
     def robot_to_world(self) -> np.ndarray:
@@ -112,6 +115,7 @@ class Panda:
         for _ in range(n):
             self._apply()
             p.stepSimulation(physicsClientId=self.client)
+            self.steps += 1
 
     def move_to(self, position_world, yaw: float, steps: int = 240, tol: float = 0.005) -> float:
         """Drive the grasp link to a pose (re-solving IK as it goes); returns the final position error (m)."""
@@ -293,7 +297,7 @@ def run_demo(model: str, seed: int = 0, objects: int = 4, max_grasps: int | None
         def snap(caption):
             if frames:
                 rgb, _, _ = sim.render(world, side_K, side_T, *SIDE_VIEW["size"])
-                out.frames.append(DemoFrame(rgb, caption))
+                out.frames.append(DemoFrame(rgb, caption, arm.steps * DT))
 
         park = np.array([ARM_BASE[0] + 0.05, ARM_BASE[1] + 0.25, 0.45])
         arm.move_to(park, 0.0, steps=480)
@@ -375,16 +379,34 @@ def _with_current_poses(scene: dict, world, bodies) -> dict:
     return sc
 
 
-def frame_strip(frames, columns: int = 3, path=None):
-    """Lay out frames in a grid with captions (matplotlib); optionally save a PNG atomically. Returns the Figure."""
+SAME_FRAME = 1.0   # mean |pixel difference| (0-255) under which a frame repeats the one before
+
+
+def distinct_frames(frames, threshold: float = SAME_FRAME) -> list:
+    """The frames that show something new: the first, then each whose mean absolute pixel
+    difference (over all pixels and channels, 0-255) from the last kept frame is `threshold` or
+    more (a pre-grasp pose the arm had already reached, a lift that did not move the object).
+    The last frame (why the demo ended) is always kept, its image repeated or not."""
+    kept = []
+    for i, f in enumerate(frames):
+        new = not kept or np.abs(f.image.astype(np.float64) - kept[-1].image.astype(np.float64)).mean() >= threshold
+        if new or i == len(frames) - 1:
+            kept.append(f)
+    return kept
+
+
+def frame_strip(frames, columns: int = 3, path=None, threshold: float = SAME_FRAME):
+    """Lay out the demo's `distinct_frames` in a grid, each titled with its time (simulated s)
+    and caption (matplotlib); optionally save a PNG atomically. Returns the Figure."""
     from adapgrasp_lite.util import fileio, plotting
 
+    frames = distinct_frames(frames, threshold)
     fig, axes = plotting.panels(max(1, len(frames)), max_columns=columns, panel_size=(4.2, 3.3))
     for ax in axes:
         ax.axis("off")
     for ax, f in zip(axes, frames):
         ax.imshow(f.image)
-        ax.set_title(f.caption, fontsize=9)
+        ax.set_title(f"t = {f.t:.1f} s: {f.caption}", fontsize=9)
     fig.tight_layout()
     if path is not None:
         with fileio.atomic_path(path) as tmp:
