@@ -20,8 +20,10 @@ DOM that Chromium dumps says what the reader saw. Checked page by page (`page_pr
   least as many figures as its executed notebook has;
 - links between pages resolve; the reproduction report shows one verdict per claim of
   `results/<profile>/report.json`;
-- no output block of a cell scrolls sideways (its scrollWidth > clientWidth, measured by the
-  injected script), and every chapter ends with an "Exercises" section.
+- no code or output block of a cell (CODE_BLOCKS) is wider than the page's text column at a
+  WINDOW-wide window (its scrollWidth, the width of its content, against the content width of
+  `article.bd-article`, both measured by the injected script), nor scrolls inside its own box
+  (scrollWidth > clientWidth); every chapter ends with an "Exercises" section.
 
 `test_page_checks_catch_the_old_defects` feeds hand-made pages with each defect to the same
 checks (no browser needed), so a check that could not fail would be caught. A screenshot of
@@ -52,7 +54,7 @@ ARTIFACTS = ROOT / "build" / "screenshots"   # three pages' screenshots, kept as
 ARTIFACT_PAGES = ("notebooks/04_matching", "notebooks/07_adapgraspnet", "notebooks/12_reproduction_report")
 STAGED_NOTEBOOKS = ROOT / "build" / "book" / "notebooks"
 CHROMIUM = "/usr/bin/chromium"
-WINDOW = (1440, 1600)  # the theme's text column is at its full width (figures up to 790 px) from here on
+WINDOW = (1280, 1600)  # a laptop's window (issue 29): where the old 676 px column made ~110 blocks scroll
 FIGURE_CHAPTERS = {"notebooks/01_grasp_representation", "notebooks/02_judging_a_grasp"}
 IMAGE_MAGIC = (b"\x89PNG\r\n\x1a\n", b"\xff\xd8\xff", b"GIF8", b"<svg", b"<?xml")
 MIN_FIGURE_PX = 300      # a figure narrower than this on the page is too small to read
@@ -70,12 +72,16 @@ EXPECTED_TABLES = {
     "notebooks/11_safety_in_clutter": [("Scenario",)],
     REPORT_PAGE: [("Claim", "Paper", "Verdict"), ("Method", "Quantity", "Paper", "Ours")],
 }
-# The blocks of a cell's output that must fit the text column (a wider one scrolls sideways).
-OUTPUT_BLOCKS = ("main .cell_output pre, main .cell_output div.output, main .cell_output table, "
-                 "main .cell_output .highlight")
-# Run in every page after load: sizes of the figures as laid out, and which output blocks are
-# wider than their box (scrollWidth > clientWidth), for the dumped DOM.
-MEASURE = b"<script>var OUTPUT_BLOCKS = " + json.dumps(OUTPUT_BLOCKS).encode() + b""";
+# The blocks of a cell, its code and its output, that must fit the text column (a wider one
+# scrolls sideways). The column: the article's content box (the theme's `article.bd-article`).
+CODE_BLOCKS = ("main .cell_input pre, main .cell_output pre, main .cell_output div.output, "
+               "main .cell_output table, main .cell_output .highlight")
+COLUMN = "main article.bd-article"
+# Run in every page after load: sizes of the figures as laid out; the text column's content width
+# (on <body>, data-column-width); and each code or output block's content width (scrollWidth,
+# data-block-width) and box width (clientWidth, data-box-width), for the dumped DOM.
+MEASURE = (b"<script>var CODE_BLOCKS = " + json.dumps(CODE_BLOCKS).encode() + b", COLUMN = "
+           + json.dumps(COLUMN).encode() + b""";
 window.addEventListener("load", function () {
   document.querySelectorAll("main img").forEach(function (im) {
     var r = im.getBoundingClientRect();
@@ -83,16 +89,19 @@ window.addEventListener("load", function () {
     im.setAttribute("data-rendered-height", Math.round(r.height));
     im.setAttribute("data-natural-width", im.naturalWidth);
   });
-  document.querySelectorAll(OUTPUT_BLOCKS).forEach(function (el) {
-    if (el.scrollWidth > el.clientWidth + 1) {
-      el.setAttribute("data-overflow", "1");
-      el.setAttribute("data-scroll-width", el.scrollWidth);
-      el.setAttribute("data-client-width", el.clientWidth);
-      el.setAttribute("data-overflow-text", (el.textContent || "").trim().slice(0, 60));
-    }
+  var col = document.querySelector(COLUMN);
+  if (col) {
+    var cs = getComputedStyle(col);
+    document.body.setAttribute("data-column-width",
+      Math.round(col.clientWidth - parseFloat(cs.paddingLeft) - parseFloat(cs.paddingRight)));
+  }
+  document.querySelectorAll(CODE_BLOCKS).forEach(function (el) {
+    el.setAttribute("data-block-width", el.scrollWidth);
+    el.setAttribute("data-box-width", el.clientWidth);
+    el.setAttribute("data-block-text", (el.textContent || "").trim().slice(0, 60));
   });
   document.body.setAttribute("data-measured", "1");
-});</script>"""
+});</script>""")
 
 
 def toc_files():
@@ -191,7 +200,8 @@ class PageParser(HTMLParser):
         self.paragraphs, self.tables, self.links = [], [], []
         self.text = []       # all visible text of <main>
         self.measured = False
-        self.overflows = []  # output blocks wider than their box: (tag, scroll width, box width, text)
+        self.column_width = None   # content width of the text column (px), from the measuring script
+        self.blocks = []     # code and output blocks: (tag, content width, box width, text), px
         self.h2 = []         # the section headings of <main>
         self._in_title = self._in_h1 = self._in_body = False
         self._h2 = None
@@ -211,6 +221,8 @@ class PageParser(HTMLParser):
         elif tag == "body":
             self._in_body = True
             self.measured = a.get("data-measured") == "1"
+            if a.get("data-column-width"):
+                self.column_width = int(a["data-column-width"])
         elif tag == "main":
             self._main_depth += 1
         elif tag == "h1" and self._main_depth and not self.h1:
@@ -227,9 +239,9 @@ class PageParser(HTMLParser):
             self._cell = []
         elif tag == "a" and self._main_depth and a.get("href"):
             self.links.append(a["href"])
-        if a.get("data-overflow") == "1" and self._main_depth:
-            self.overflows.append((tag, a.get("data-scroll-width"), a.get("data-client-width"),
-                                   a.get("data-overflow-text", "")))
+        if a.get("data-block-width") and self._main_depth:
+            self.blocks.append((tag, int(a["data-block-width"]), int(a.get("data-box-width") or 0),
+                                a.get("data-block-text", "")))
         if tag == "h2" and self._main_depth:
             self._h2 = []
         if tag == "mjx-container":
@@ -341,8 +353,7 @@ def page_problems(p: PageParser, page: str, html_root: Path, page_url: str, serv
                 bad.append(f"figure {src} is {w} px wide on the page (< {MIN_FIGURE_PX})")
             elif h < MIN_ASPECT * w:
                 bad.append(f"figure {src} is a thin strip ({w} x {h} px): its panels are too small to read")
-    for tag, scroll, box, snippet in p.overflows:
-        bad.append(f"an output block ({tag}) scrolls sideways: {scroll} px wide in a {box} px box: {snippet!r}")
+    bad += block_problems(p)
     if page.startswith("notebooks/") and not any(h.startswith("Exercises") for h in p.h2):
         bad.append(f"no 'Exercises' section (sections: {p.h2})")
     if len(p.images) < expected_figures:
@@ -352,6 +363,24 @@ def page_problems(p: PageParser, page: str, html_root: Path, page_url: str, serv
         if u.netloc == host and u.path.endswith(".html"):
             if not (html_root / unquote(u.path).lstrip("/")).is_file():
                 bad.append(f"link {href} leads nowhere")
+    return bad
+
+
+def block_problems(p: PageParser) -> list[str]:
+    """Code and output blocks that do not fit: wider than the text column (the reader scrolls
+    it sideways, whatever its own box), or scrolling inside their own box."""
+    if not p.measured:
+        return []
+    if p.blocks and not p.column_width:
+        return [f"the text column ({COLUMN}) was not measured: is this the theme's page?"]
+    bad = []
+    for tag, width, box, snippet in p.blocks:
+        if width > p.column_width + 1:
+            bad.append(f"a code or output block ({tag}) is {width} px wide, the text column {p.column_width} px: "
+                       f"{snippet!r}")
+        elif width > box + 1:
+            bad.append(f"a code or output block ({tag}) scrolls sideways: {width} px wide in a {box} px box: "
+                       f"{snippet!r}")
     return bad
 
 
@@ -458,11 +487,12 @@ def test_screenshot_is_a_non_blank_png(page, rendered):
 # ----------------------------------------------------------------------------------------------
 # The checks themselves, on hand-made pages with the defects the book used to have
 # ----------------------------------------------------------------------------------------------
-def _page(body: str, tmp_path: Path, images=()) -> PageParser:
+def _page(body: str, tmp_path: Path, images=(), column: int | None = 960) -> PageParser:
     for name, data in images:
         (tmp_path / name).write_bytes(data)
     p = PageParser()
-    p.feed(f"<html><head><title>A page</title></head><body data-measured='1'><main><h1>Heading</h1>{body}"
+    col = "" if column is None else f" data-column-width='{column}'"
+    p.feed(f"<html><head><title>A page</title></head><body data-measured='1'{col}><main><h1>Heading</h1>{body}"
            f"</main></body></html>")
     return p
 
@@ -483,8 +513,15 @@ def test_page_checks_catch_the_old_defects(tmp_path):
     good = _page("<p>Text.</p><img src='fig.png' alt='A plot of GP against epoch' data-rendered-width='800' "
                  "data-rendered-height='400' "
                  "data-natural-width='1600'><table><thead><tr><th>Method</th><th>GP (%) paper</th></tr></thead>"
-                 "<tbody><tr><td>a</td><td>1</td></tr></tbody></table>" + exercises, tmp_path, good_img)
+                 "<tbody><tr><td>a</td><td>1</td></tr></tbody></table>"
+                 # blocks that fit: a 79-column line (~640 px), one exactly as wide as the column
+                 "<div class='cell_input'><pre data-block-width='640' data-box-width='956'>x</pre></div>"
+                 "<div class='cell_output'><pre data-block-width='960' data-box-width='960'>y</pre></div>"
+                 + exercises, tmp_path, good_img)
     assert check(good, expected_tables=[("Method", "GP (%) paper")]) == []
+    assert len(good.blocks) == 2 and good.column_width == 960
+    unmeasured = _page("<pre data-block-width='640' data-box-width='956'>x</pre>" + exercises, tmp_path, column=None)
+    assert any("text column" in x and "not measured" in x for x in check(unmeasured))
     # the defects of the old book, one at a time: each is reported
     cases = {
         "raw pipes": ("<p>| Method | FW-MAE (pixel) paper |\n|—|—|\n| GG-CNN-M | 18.79 |</p>", "raw pipes"),
@@ -499,9 +536,13 @@ def test_page_checks_catch_the_old_defects(tmp_path):
         "missing image": ("<img src='nothere.png' data-rendered-width='800' data-rendered-height='400' "
                           "data-natural-width='0'>", "missing"),
         "dead link": ("<a href='99_nothing.html'>x</a>", "leads nowhere"),
-        "wide output": ("<div class='cell_output'><pre data-overflow='1' data-scroll-width='1210' "
-                        "data-client-width='790' data-overflow-text='profile: book | Profile(...)'>x</pre></div>",
-                        "scrolls sideways"),
+        "wide output": ("<div class='cell_output'><pre data-block-width='1210' data-box-width='790' "
+                        "data-block-text='profile: book | Profile(...)'>x</pre></div>", "the text column 960 px"),
+        # the old check's blind spot: a 90-column code line fits its 1040 px box, not the 960 px column
+        "code wider than the column": ("<div class='cell_input'><pre data-block-width='1010' data-box-width='1040' "
+                                       "data-block-text='print(...)'>x</pre></div>", "1010 px wide, the text column"),
+        "scrolls in its box": ("<div class='cell_output'><pre data-block-width='700' data-box-width='600' "
+                               "data-block-text='a table'>x</pre></div>", "scrolls sideways"),
         "no exercises": ("<section><h2>Summary</h2></section>", "no 'Exercises' section"),
         "alt is the file name": ("<img src='../_images/3f2a.png' alt='../_images/3f2a.png' data-rendered-width='800' "
                                  "data-rendered-height='400' data-natural-width='1600'>", "no alt text"),
