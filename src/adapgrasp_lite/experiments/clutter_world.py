@@ -7,7 +7,7 @@ A `ClutterWorld` is a PyBullet world (DIRECT, CPU renderer) with
     optionally a hand-like object (palm, four fingers, thumb and forearm, skin-coloured) held above
     the pile, optionally carrying an ArUco marker (a textured quad on the back of the palm).
 
-`execute_grasp` runs one planned grasp in it with the floating parallel-jaw gripper of `sim.physics`
+`execute_grasp` runs one planned grasp in it with the floating parallel-jaw gripper of `sim.gripper`
 (open to w, descend, close with a force limit or to FGW, lift), recording every contact with an object
 other than the target. The objects are instances of the synthetic catalogue (seen split only).
 
@@ -153,16 +153,16 @@ class ClutterWorld:
             self.static.append(self._box(half, [sx * (a + t), sy * (a + t), 2 * t + h], col))
 
     def _drop_object(self, category: int):
-        """One instance of a catalogue category (`synth.scene.instantiate`, `sim.add_object`), released
+        """One instance of a catalogue category (`synth.scene.instantiate`, `bodies.add_object`), released
         above the tray with a random yaw and a small tilt, so that it lands on what is already there."""
-        from adapgrasp_lite.sim import physics as sim
+        from adapgrasp_lite.sim import bodies
         from adapgrasp_lite.data.synth import scene as synth_scene
 
         p, c, r = self.p, self.client, self.rng
         a = self.config.drop_spread
         k = len(self.objects)
         obj = synth_scene.instantiate(int(category), r, [0.0, 0.0, 0.0], 0.0, str(category), k + 1)
-        b = sim.add_object(c, obj)
+        b = bodies.add_object(c, obj)
         pos = [r.uniform(-a, a), r.uniform(-a, a), self.floor_z + r.uniform(*self.config.drop_height)]
         orn = p.getQuaternionFromEuler([r.uniform(-0.3, 0.3), r.uniform(-0.3, 0.3), r.uniform(-np.pi, np.pi)])
         p.resetBasePositionAndOrientation(b, pos, orn, physicsClientId=c)
@@ -286,7 +286,7 @@ class ClutterWorld:
 
 @dataclass(frozen=True)
 class GripperConfig:
-    """How the floating gripper of `sim` (`sim.Gripper`) executes a clutter grasp (metres, newtons, m/s)."""
+    """How the floating gripper (`sim.gripper.Gripper`) executes a clutter grasp (metres, newtons, m/s)."""
 
     kind: str = "compliant"          # `mechanics.GRIPPERS` entry
     grip_depth: float = 0.015        # the jaws close this far below the grasp point's surface
@@ -303,10 +303,10 @@ class GripperConfig:
 def _hold_orientation(world: ClutterWorld, g) -> None:
     """Re-create the gripper's fixed constraint with the yaw as the *child* (world-side) frame.
 
-    `sim.Gripper` (as of this writing) passes its orientation positionally as the constraint's
+    `gripper.Gripper` (as of this writing) passes its orientation positionally as the constraint's
     parent frame and later as its child frame, which cancel: the gripper keeps yaw 0 whatever is
     asked. Replacing the constraint here makes `move_to` hold the commanded yaw; it stays correct
-    once `sim` is fixed.
+    once `sim.gripper` is fixed.
     """
     p = world.p
     pos, _ = p.getBasePositionAndOrientation(g.body, physicsClientId=world.client)
@@ -326,7 +326,7 @@ def execute_grasp(world: ClutterWorld, plan, target: int | None, config: Gripper
     on no object; then every contact with an object is a collision).
     Returns dict(success, grasped [bodies lifted], collision, collided_with [bodies], grasp_z).
     """
-    from adapgrasp_lite.sim import physics as sim
+    from adapgrasp_lite.sim.gripper import Gripper
 
     cfg = config
     spec = mechanics.gripper_spec(cfg.kind)
@@ -336,7 +336,7 @@ def execute_grasp(world: ClutterWorld, plan, target: int | None, config: Gripper
     top = gz + cfg.approach_height
     others = [b for b in world.objects if b != target]
     collided: set = set()
-    g = sim.Gripper(world.client, spec, [x, y, top], float(plan.yaw), float(plan.init_width))
+    g = Gripper(world.client, spec, [x, y, top], float(plan.yaw), float(plan.init_width))
     _hold_orientation(world, g)
     world.step(10)
     n = max(1, int(math.ceil(cfg.approach_height / (cfg.speed * dt))))

@@ -19,8 +19,8 @@ place FGW, so the annotation and these dynamics are one model.
 Everything runs in DIRECT mode with a fixed time step and `deterministicOverlappingPairs`, so the
 same scene and commands give the same numbers.
 
-Kept as one module (about 450 lines): the world, the renderer, the gripper and the grasp trial share
-the PyBullet client and its units; the grip's force model without the simulator is `core.mechanics`.
+The bodies of the objects are `sim.bodies`, the gripper `sim.gripper`; the grip's force model without
+the simulator is `core.mechanics`.
 """
 from __future__ import annotations
 
@@ -31,7 +31,9 @@ import numpy as np
 from adapgrasp_lite.sim.bullet import p
 
 from adapgrasp_lite.core import camera
-from adapgrasp_lite.core.mechanics import GRAVITY, GripperSpec, gripper_spec
+from adapgrasp_lite.core.mechanics import GRAVITY, gripper_spec
+from adapgrasp_lite.sim.bodies import add_object
+from adapgrasp_lite.sim.gripper import Gripper
 
 TIME_STEP = 1.0 / 240.0
 TABLE_HALF = (1.0, 1.0, 0.02)          # table slab half extents, top at z = 0
@@ -67,71 +69,6 @@ def reset(cid: int, table_color=TABLE_COLOR) -> int:
     table = p.createMultiBody(0, col, vis, [0, 0, -TABLE_HALF[2]], physicsClientId=cid)
     p.changeDynamics(table, -1, lateralFriction=TABLE_FRICTION, physicsClientId=cid)
     return table
-
-
-def _yaw_quat(yaw: float):
-    return p.getQuaternionFromEuler([0.0, 0.0, float(yaw)])
-
-
-def part_shape(part: dict) -> tuple[int, dict, list, list]:
-    """(shape type, size kwargs, frame position, frame orientation) of one part in the object frame."""
-    shape, size, (ax, ay), yaw = part["shape"], part["size"], part["at"], part.get("yaw", 0.0)
-    lying = p.getQuaternionFromEuler([0.0, math.pi / 2, float(yaw)])  # z axis turned onto x, then yaw
-    if shape == "box":
-        lx, wy, hz = size
-        return p.GEOM_BOX, {"halfExtents": [lx / 2, wy / 2, hz / 2]}, [ax, ay, hz / 2], list(_yaw_quat(yaw))
-    if shape == "cyl":
-        length, d = size
-        return p.GEOM_CYLINDER, {"radius": d / 2, "length": length}, [ax, ay, d / 2], list(lying)
-    if shape == "cylz":
-        d, hz = size
-        return p.GEOM_CYLINDER, {"radius": d / 2, "length": hz}, [ax, ay, hz / 2], list(_yaw_quat(yaw))
-    if shape == "sphere":
-        (d,) = size
-        return p.GEOM_SPHERE, {"radius": d / 2}, [ax, ay, d / 2], [0, 0, 0, 1]
-    if shape == "capsule":
-        length, d = size
-        if length < d:
-            raise ValueError(f"capsule length {length} shorter than its diameter {d}")
-        return p.GEOM_CAPSULE, {"radius": d / 2, "length": length - d}, [ax, ay, d / 2], list(lying)
-    raise ValueError(f"unknown part shape {shape!r} (box, cyl, cylz, sphere, capsule)")
-
-
-def add_object(cid: int, obj: dict, static: bool = False) -> int:
-    """Create the body of one scene object (a dict as in a scene JSON: parts, pose, profile);
-    `static` makes it immovable (mass 0). Returns the body id.
-
-    A part with `"collide": false` is drawn only, one with `"visual": false` collides only
-    (a grape bunch is drawn as berries and collides as its envelope).
-    """
-    def arrays(parts):
-        a = {"shapeTypes": [], "radii": [], "halfExtents": [], "lengths": [], "pos": [], "orn": [], "rgba": []}
-        for part in parts:
-            t, kw, pos, orn = part_shape(part)
-            a["shapeTypes"].append(t)
-            a["radii"].append(kw.get("radius", 0.0))
-            a["halfExtents"].append(kw.get("halfExtents", [0.0, 0.0, 0.0]))
-            a["lengths"].append(kw.get("length", 0.0))
-            a["pos"].append(pos)
-            a["orn"].append(orn)
-            a["rgba"].append([*part["color"], 1.0])
-        return a
-
-    c = arrays([pt for pt in obj["parts"] if pt.get("collide", True)])
-    v = arrays([pt for pt in obj["parts"] if pt.get("visual", True)])
-    col = p.createCollisionShapeArray(shapeTypes=c["shapeTypes"], radii=c["radii"], halfExtents=c["halfExtents"],
-                                      lengths=c["lengths"], collisionFramePositions=c["pos"],
-                                      collisionFrameOrientations=c["orn"], physicsClientId=cid)
-    vis = p.createVisualShapeArray(shapeTypes=v["shapeTypes"], radii=v["radii"], halfExtents=v["halfExtents"],
-                                   lengths=v["lengths"], rgbaColors=v["rgba"], visualFramePositions=v["pos"],
-                                   visualFrameOrientations=v["orn"], physicsClientId=cid)
-    prof = obj["profile"]
-    body = p.createMultiBody(0.0 if static else prof["mass"], col, vis, obj["position"], _yaw_quat(obj["yaw"]),
-                             baseInertialFramePosition=prof["com"], physicsClientId=cid)
-    p.changeDynamics(body, -1, lateralFriction=prof["friction"], spinningFriction=prof["spinning"],
-                     rollingFriction=1e-4, contactStiffness=prof["stiffness"], contactDamping=prof["damping"],
-                     physicsClientId=cid)
-    return body
 
 
 @dataclass
@@ -183,108 +120,6 @@ def projection_matrix(K, width: int, height: int) -> list:
     """The PyBullet projection matrix `render` uses for K (16-list)."""
     fov = math.degrees(2.0 * math.atan((height / 2.0) / np.asarray(K)[1, 1]))
     return list(p.computeProjectionMatrixFOV(fov, width / height, NEAR, FAR))
-
-
-# ----------------------------------------------------------------------------------------------
-# gripper
-# ----------------------------------------------------------------------------------------------
-
-
-class Gripper:
-    """A floating parallel-jaw gripper in a world: a palm moved by a fixed constraint, two prismatic fingers.
-
-    Joint j in (0, 1) is the finger on the -y / +y side; its position is the distance of its
-    pad's inner face from the gripper's centre, so the jaw separation is q0 + q1.
-    """
-
-    PALM_HALF = (0.02, 0.07, 0.01)
-
-    def __init__(self, cid: int, spec: GripperSpec, position, yaw: float, width: float):
-        self.cid, self.spec = cid, spec
-        s = spec
-        palm_z = s.pad_height + 0.01 + self.PALM_HALF[2]
-        palm_col = p.createCollisionShape(p.GEOM_BOX, halfExtents=self.PALM_HALF, physicsClientId=cid)
-        palm_vis = p.createVisualShape(p.GEOM_BOX, halfExtents=self.PALM_HALF, rgbaColor=[0.3, 0.3, 0.35, 1],
-                                       physicsClientId=cid)
-        # each finger: a spherical pad whose inner tip is at the joint position, and a finger
-        # plate behind it, drawn only (its inner face at the pad centre)
-        r = s.pad_radius
-        top = s.pad_height
-        plate_half = [s.pad_size / 2, s.pad_thickness / 2, (top + r) / 2]
-        plate_z = (top - r) / 2 + 0.001
-        fcol, fvis = [], []
-        color = [0.9, 0.5, 0.1, 1] if spec.name == "compliant" else [0.5, 0.5, 0.55, 1]
-        for side in (-1, 1):
-            pos = [[0, side * r, 0], [0, side * (r + s.pad_thickness / 2), plate_z]]
-            # only the pad collides (a plain sphere: Bullet's sphere contacts report exact depths)
-            fcol.append(p.createCollisionShape(p.GEOM_SPHERE, radius=r, collisionFramePosition=pos[0],
-                                               physicsClientId=cid))
-            fvis.append(p.createVisualShapeArray(shapeTypes=[p.GEOM_SPHERE, p.GEOM_BOX], radii=[r, 0],
-                                                 halfExtents=[[0, 0, 0], plate_half], rgbaColors=[color, color],
-                                                 visualFramePositions=pos, physicsClientId=cid))
-        q = float(np.clip(width / 2, 0.0, s.max_width / 2))
-        self.body = p.createMultiBody(
-            baseMass=0.5, baseCollisionShapeIndex=palm_col, baseVisualShapeIndex=palm_vis,
-            basePosition=self._palm_position(position, palm_z), baseOrientation=_yaw_quat(yaw - math.pi / 2),
-            linkMasses=[0.05, 0.05], linkCollisionShapeIndices=fcol, linkVisualShapeIndices=fvis,
-            linkPositions=[[0, 0, -palm_z], [0, 0, -palm_z]], linkOrientations=[[0, 0, 0, 1]] * 2,
-            linkInertialFramePositions=[[0, 0, 0]] * 2, linkInertialFrameOrientations=[[0, 0, 0, 1]] * 2,
-            linkParentIndices=[0, 0], linkJointTypes=[p.JOINT_PRISMATIC] * 2,
-            linkJointAxis=[[0, -1, 0], [0, 1, 0]], physicsClientId=cid)
-        self.palm_z = palm_z
-        self._quat = _yaw_quat(yaw - math.pi / 2)  # body y axis onto the opening direction `yaw`
-        for j in (0, 1):
-            p.resetJointState(self.body, j, q, physicsClientId=cid)
-            # Bullet combines spinning friction as s_a mu_b + s_b mu_a: a pad with s = 0 leaves the
-            # object's own torsional friction (its contact patch) times the pad's mu
-            p.changeDynamics(self.body, j, lateralFriction=s.pad_friction, spinningFriction=0.0,
-                             contactStiffness=s.pad_stiffness, contactDamping=s.pad_damping,
-                             jointLowerLimit=0.0, jointUpperLimit=s.max_width / 2, physicsClientId=cid)
-        self.constraint = p.createConstraint(self.body, -1, -1, -1, p.JOINT_FIXED, [0, 0, 0], [0, 0, 0],
-                                             childFramePosition=self._palm_position(position, palm_z),
-                                             childFrameOrientation=self._quat, physicsClientId=cid)
-        self.move_to(position, force=2000.0)
-        self.command_width(2 * q)
-
-    @staticmethod
-    def _palm_position(position, palm_z):
-        x, y, z = position
-        return [float(x), float(y), float(z) + palm_z]
-
-    def move_to(self, position, force: float = 2000.0) -> None:
-        """Command the gripper frame origin to `position` (the constraint pulls the palm there)."""
-        p.changeConstraint(self.constraint, self._palm_position(position, self.palm_z), self._quat,
-                           maxForce=force, erp=0.9, physicsClientId=self.cid)
-
-    def command_width(self, width: float, force: float | None = None, speed: float | None = None) -> None:
-        """Drive both fingers toward jaw separation `width` (m) with at most `force` N each."""
-        s = self.spec
-        q = float(np.clip(width / 2, 0.0, s.max_width / 2))
-        for j in (0, 1):
-            p.setJointMotorControl2(self.body, j, p.POSITION_CONTROL, targetPosition=q,
-                                    force=s.max_force if force is None else force,
-                                    maxVelocity=s.close_speed if speed is None else speed, physicsClientId=self.cid)
-
-    def width(self) -> float:
-        """Current jaw separation, m."""
-        return float(sum(p.getJointState(self.body, j, physicsClientId=self.cid)[0] for j in (0, 1)))
-
-    def pose(self):
-        """(position of the gripper frame origin, orientation quaternion) in the world."""
-        pos, orn = p.getBasePositionAndOrientation(self.body, physicsClientId=self.cid)
-        return np.array([pos[0], pos[1], pos[2] - self.palm_z]), orn
-
-    def finger_forces(self, body: int) -> tuple[float, float]:
-        """Total contact normal force of each finger on `body`, N."""
-        out = []
-        for j in (0, 1):
-            pts = p.getContactPoints(self.body, body, j, -1, physicsClientId=self.cid)
-            out.append(float(sum(c[9] for c in pts)))
-        return out[0], out[1]
-
-    def touching(self) -> set:
-        """Body ids the gripper (palm or fingers) touches now."""
-        return {c[2] for c in p.getContactPoints(bodyA=self.body, physicsClientId=self.cid)}
 
 
 # ----------------------------------------------------------------------------------------------
