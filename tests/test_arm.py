@@ -66,7 +66,7 @@ def _frame(value, caption, t, shape=(24, 32, 3)):
 
 
 def test_the_strip_drops_frames_that_repeat_the_one_before():
-    """A frame within SAME_FRAME (mean |difference|) of the last kept one is dropped: 32 levels
+    """A frame within plotting.SAME_IMAGE (mean |difference|) of the last kept one is dropped: 32 levels
     in one pixel of 768 (mean 0.04) is no new frame, 2 levels everywhere is; the last frame (the
     end) always stays; the titles carry the time."""
     import matplotlib

@@ -147,3 +147,13 @@ def test_fig5_draws_each_rows_traced_trial_and_names_a_trace_without_contact():
     assert fig.get_size_inches()[0] == plotting.PAGE_WIDTH
     assert fig.axes[1].lines[0].get_ydata().tolist() == [0.0, 2.0]   # the traced trial, not the other
     plt.close(fig)
+
+
+def test_distinct_images_keeps_the_first_the_changed_and_the_last():
+    a, b = np.zeros((4, 4, 3), np.uint8), np.full((4, 4, 3), 2, np.uint8)
+    nearly_a = a.copy()
+    nearly_a[0, 0] = 10                      # mean difference 30 / 48 = 0.625 < SAME_IMAGE
+    assert plotting.distinct_images([a, nearly_a, b, b, a]) == [0, 2, 4]
+    assert plotting.distinct_images([a, nearly_a, b, b]) == [0, 2, 3]      # the last always stays
+    assert plotting.distinct_images([a, nearly_a], threshold=0.5) == [0, 1]
+    assert plotting.distinct_images([]) == [] and plotting.distinct_images([a]) == [0]

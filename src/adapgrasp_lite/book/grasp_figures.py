@@ -8,6 +8,9 @@ rectangles as (K, 5) arrays (x, y, w, h, theta). Each function that draws return
 matplotlib Figure and leaves `plt.show()` to the chapter. Rows of panels come from
 `adapgrasp_lite.util.plotting.panels` (at most three per row, `plotting.PAGE_WIDTH` = 6.8
 inches wide).
+
+Kept as one module (about 420 lines): chapters 01-03 draw the same grasps, rectangles, jaws and
+GAW colours with the same hand-made inputs, and each of them imports this one figure module.
 """
 from __future__ import annotations
 

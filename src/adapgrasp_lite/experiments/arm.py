@@ -10,6 +10,9 @@ the detector proposes nothing, or `max_grasps` is spent. Frames from a side came
 kept as a strip of images.
 
 Units: metres, radians; the robot frame is the Panda's base frame.
+
+Kept as one module (about 410 lines): the Panda, its scene and the demo loop drive one PyBullet
+client together, and the frames the loop renders are laid out here (`frame_strip`).
 """
 from __future__ import annotations
 
@@ -379,23 +382,16 @@ def _with_current_poses(scene: dict, world, bodies) -> dict:
     return sc
 
 
-SAME_FRAME = 1.0   # mean |pixel difference| (0-255) under which a frame repeats the one before
+def distinct_frames(frames, threshold: float | None = None) -> list:
+    """The frames that show something new (`plotting.distinct_images`: mean |pixel difference|
+    from the last kept one at least `threshold`, default `plotting.SAME_IMAGE`); the last frame
+    (why the demo ended) always stays."""
+    from adapgrasp_lite.util import plotting
+
+    return [frames[i] for i in plotting.distinct_images([f.image for f in frames], threshold)]
 
 
-def distinct_frames(frames, threshold: float = SAME_FRAME) -> list:
-    """The frames that show something new: the first, then each whose mean absolute pixel
-    difference (over all pixels and channels, 0-255) from the last kept frame is `threshold` or
-    more (a pre-grasp pose the arm had already reached, a lift that did not move the object).
-    The last frame (why the demo ended) is always kept, its image repeated or not."""
-    kept = []
-    for i, f in enumerate(frames):
-        new = not kept or np.abs(f.image.astype(np.float64) - kept[-1].image.astype(np.float64)).mean() >= threshold
-        if new or i == len(frames) - 1:
-            kept.append(f)
-    return kept
-
-
-def frame_strip(frames, columns: int = 3, path=None, threshold: float = SAME_FRAME):
+def frame_strip(frames, columns: int = 3, path=None, threshold: float | None = None):
     """Lay out the demo's `distinct_frames` in a grid, each titled with its time (simulated s)
     and caption (matplotlib); optionally save a PNG atomically. Returns the Figure."""
     from adapgrasp_lite.util import fileio, plotting

@@ -112,3 +112,21 @@ def crop_to(ax, points, image_shape, margin: float = 40.0, aspect: float | None 
     ax.set_xlim(x0, x1)
     ax.set_ylim(y1, y0)
     return x0, x1, y0, y1
+
+
+SAME_IMAGE = 1.0   # mean |pixel difference| (0-255) under which an image repeats the one before
+
+
+def distinct_images(images, threshold: float | None = None) -> list[int]:
+    """Indices of the images of a sequence (each (H, W, C) uint8, one shape) that show something
+    new: the first, then each whose mean absolute pixel difference (over all pixels and channels,
+    0-255) from the last kept one is `threshold` (default SAME_IMAGE) or more; the last image is
+    always kept (a strip's final state), repeated or not."""
+    threshold = SAME_IMAGE if threshold is None else threshold
+    kept = []
+    for i, im in enumerate(images):
+        last = images[kept[-1]] if kept else None
+        if last is None or np.abs(im.astype(np.float64) - last.astype(np.float64)).mean() >= threshold \
+                or i == len(images) - 1:
+            kept.append(i)
+    return kept
