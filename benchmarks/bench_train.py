@@ -118,7 +118,7 @@ class PartTimer:
 
     def __init__(self, det):
         self.det, self.times, self._undo = det, defaultdict(float), []
-        self._marks, self._part = {}, "query"
+        self._marks, self._part, self._in_part = {}, "query", False
 
     def reset(self):
         self.times = defaultdict(float)
@@ -166,7 +166,8 @@ class PartTimer:
                           (det.criterion.matcher, "matcher")):
             self._hook(mod, name)
         self._wrap(denoising, "build_dn_queries", "dn queries")
-        self._wrap(losses, "matched_iou", lambda p: f"{p}: IoU targets")
+        # inside a loss part, or once for every part (`SetCriterion.part_qualities`)
+        self._wrap(losses, "matched_iou", lambda p: f"{p}: IoU targets" if self._in_part else "all parts: IoU targets")
         for fn, term in (("quality_focal_loss", "cls"), ("sigmoid_focal_loss", "cls"), ("l1", "L1"),
                          ("angle_loss", "angle")):
             if hasattr(losses, fn):
@@ -212,7 +213,11 @@ class PartTimer:
                 self._part = "enc"
             else:
                 self._part = "dn"
-            return part(logits, grasps, *a, **k)
+            self._in_part = True
+            try:
+                return part(logits, grasps, *a, **k)
+            finally:
+                self._in_part = False
 
         crit.forward, crit.part = criterion, timed_part
         self._undo += [lambda: delattr(crit, "forward"), lambda: delattr(crit, "part")]
@@ -271,7 +276,7 @@ def _print_parts(rows, batch, threads, what, config):
     keys = (["backbone", "input proj", "encoder", "query selection", "dn queries", "decoder", "heads",
              "forward other"]
             + sorted({k for r in rows for k in r if ": " in k},
-                     key=lambda k: (["query", "aux", "enc", "dn"].index(k.split(":")[0]), k))
+                     key=lambda k: (["query", "aux", "enc", "dn", "all parts"].index(k.split(":")[0]), k))
             + ["loss other", "forward + loss", "backward", "optimiser (zero_grad, clip, step)", "step"])
     print(f"\nper-part time of a step, ms ({Path(str(config)).name}, batch {batch}, {threads} thread(s), "
           f"data: {what}); one column per step, then the median and its share of the step")
@@ -281,7 +286,7 @@ def _print_parts(rows, batch, threads, what, config):
     for k in keys:
         vals = " ".join(f"{1e3 * r.get(k, 0.0):6.1f}" for r in rows)
         print(f"{k:<36} {vals} {1e3 * med[k]:8.1f} {100 * med[k] / med['step']:5.1f}%")
-    for group in ("query", "aux", "enc", "dn"):
+    for group in ("query", "aux", "enc", "dn", "all parts"):
         tot = sum(med[k] for k in keys if k.startswith(group + ":"))
         print(f"  loss part {group:<6} (matching + IoU targets + terms) {1e3 * tot:7.1f} ms")
 

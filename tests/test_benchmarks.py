@@ -22,7 +22,7 @@ SMOKE = {
     "bench_iou.py": ["--pairs", "20", "--raster-pairs", "5", "--repeats", "1", "--out", "{tmp}/iou.json"],
     "bench_model.py": ["--batch", "1", "--threads", "1", "--repeats", "1", "--grasps", "2"],
     "bench_synth.py": ["--images", "2", "--trials", "1", "--workers", "1"],
-    "bench_train.py": ["--data", TINY, "--profile", "smoke", "--steps", "1", "--threads", "1"],
+    "bench_train.py": ["--data", TINY, "--steps", "1", "--warmup", "0", "--batches", "2", "--threads", "1", "--infer"],
     "bench_trials.py": ["--trials", "1", "--workers", "1"],
 }
 

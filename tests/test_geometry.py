@@ -173,3 +173,31 @@ def test_rasterized_iou_is_close_for_large_boxes_and_zero_for_disjoint():
     assert geometry.rasterized_iou(a, [300, 200, 10, 10, 0], (240, 320)) == 0.0
     # Outside the image nothing is drawn: the rasterised IoU loses it.
     assert geometry.rasterized_iou([-50, -50, 10, 10, 0], [-50, -50, 10, 10, 0], (240, 320)) == 0.0
+
+
+def test_pairs_are_the_diagonal_and_match_shapely(monkeypatch):
+    rng = np.random.default_rng(11)
+    a = random_boxes(rng, 300)
+    b = a + np.stack([rng.normal(0, 8, 300), rng.normal(0, 8, 300), rng.normal(0, 5, 300),
+                      rng.normal(0, 3, 300), rng.normal(0, 0.5, 300)], axis=1)
+    b[:, 2:4] = np.abs(b[:, 2:4]) + 0.5
+    b[:5] = a[:5] + [500.0, 0, 0, 0, 0]          # far apart: 0
+    b[5:10] = a[5:10]                             # identical: 1
+    got = geometry.rotated_iou_pairs(a, b)
+    assert got.shape == (300,) and got.dtype == np.float64
+    assert (got[10:] > 0.05).sum() > 200          # real overlaps, most of them partial
+    assert np.all(got[:5] == 0) and np.allclose(got[5:10], 1.0)
+    ref = np.array([shapely_iou(a[i:i + 1], b[i:i + 1])[0, 0] for i in range(300)])
+    np.testing.assert_allclose(got, ref, rtol=0, atol=1e-9)
+    np.testing.assert_allclose(got, np.diagonal(geometry.rotated_iou(a, b)), rtol=0, atol=1e-13)
+    monkeypatch.setattr(geometry, "_PAIR_CHUNK", 7)
+    np.testing.assert_allclose(geometry.rotated_iou_pairs(a, b), got, rtol=0, atol=1e-13)
+
+
+def test_pairs_refuse_unequal_lengths_and_bad_rows():
+    a = np.array([[0, 0, 2, 1, 0.0]] * 3)
+    assert geometry.rotated_iou_pairs(np.zeros((0, 5)), np.zeros((0, 5))).shape == (0,)
+    with pytest.raises(ValueError, match="as many rows"):
+        geometry.rotated_iou_pairs(a, a[:2])
+    with pytest.raises(ValueError, match=r"b\[1\] is degenerate"):
+        geometry.rotated_iou_pairs(a, [[0, 0, 1, 1, 0], [0, 0, 0, 1, 0], [0, 0, 1, 1, 0]])

@@ -274,6 +274,32 @@ def rotated_iou(a, b) -> np.ndarray:
     return inter / union
 
 
+def rotated_iou_pairs(a, b) -> np.ndarray:
+    """Exact IoU of row i of `a` with row i of `b`: a, b (P, 5) -> (P,) float64.
+
+    The diagonal of `rotated_iou(a, b)` at P instead of P^2 pairs of work, by the same steps
+    (the circle pre-filter, the separating-axis test, clipping the smaller rectangle by the
+    larger), so each value is the one `rotated_iou` gives for that pair (up to the round-off
+    of zero-length padding edges, ~1e-16). Raises ValueError as `rotated_iou` does, and for
+    `a` and `b` of different lengths.
+    """
+    a, b = as_boxes(a, "a"), as_boxes(b, "b")
+    if len(a) != len(b):
+        raise ValueError(f"rotated_iou_pairs needs as many rows in a as in b, got {len(a)} and {len(b)}")
+    inter = np.zeros(len(a), dtype=np.float64)
+    area_a, area_b = a[:, 2] * a[:, 3], b[:, 2] * b[:, 3]
+    ra, rb = 0.5 * np.hypot(a[:, 2], a[:, 3]), 0.5 * np.hypot(b[:, 2], b[:, 3])
+    near = np.flatnonzero((a[:, 0] - b[:, 0]) ** 2 + (a[:, 1] - b[:, 1]) ** 2 <= (ra + rb) ** 2)
+    ea, eb = np.exp(1j * a[:, 4]), np.exp(1j * b[:, 4])
+    for start in range(0, len(near), _PAIR_CHUNK):
+        i = near[start:start + _PAIR_CHUNK]
+        swap = area_a[i] > area_b[i]
+        p, q = np.where(swap[:, None], b[i], a[i]), np.where(swap[:, None], a[i], b[i])
+        ep, eq = np.where(swap, eb[i], ea[i]), np.where(swap, ea[i], eb[i])
+        inter[i] = np.minimum(_pair_intersection(p, ep, q, eq), np.minimum(area_a[i], area_b[i]))
+    return inter / (area_a + area_b - inter)
+
+
 def rasterized_iou(a_row, b_row, shape) -> float:
     """Approximate IoU of two rotated rectangles by filling both on a pixel mask of `shape` (H, W).
 

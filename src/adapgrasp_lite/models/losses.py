@@ -32,6 +32,14 @@ from adapgrasp_lite.models.matching import HungarianMatcher
 
 TERMS = ("cls", "box", "angle", "fgw", "gaw")
 
+# The loss is computed vectorised: each part's terms over all images at once (`SetCriterion.part`),
+# and the QFL IoU targets of every part in one call per step (`SetCriterion.forward`). True runs
+# it as the equations read instead, image by image and part by part with the IoU of each image's
+# pairs as the diagonal of the full rotated-IoU matrix (`SetCriterion.part_per_image`): the
+# reference that the vectorised form equals up to float round-off (tests/test_step_equality.py
+# trains both). A switch for tests and benchmarks, not a setting of a run.
+REFERENCE_LOOPS = False
+
 
 def sigmoid_focal_loss(logits, targets, alpha: float = 0.25, gamma: float = 2.0):
     """Element-wise sigmoid focal loss (Lin et al.), same shape as `logits`.
@@ -60,8 +68,9 @@ def quality_focal_loss(logits, quality, beta: float = 2.0):
 def matched_iou(pred, target, input_size) -> torch.Tensor:
     """Rotated IoU of each matched pair, detached: pred, target (P, 7) normalised -> (P,) in [0.01, 1].
 
-    Computed in input pixels (`input_size` = (H, W)) by the exact `geometry.rotated_iou`; the floor
-    of 0.01 keeps a matched query's target positive.
+    Computed in input pixels (`input_size` = (H, W)) by the exact `geometry.rotated_iou_pairs` (the
+    pairs only; `REFERENCE_LOOPS` takes the diagonal of the full `geometry.rotated_iou` instead);
+    the floor of 0.01 keeps a matched query's target positive.
     """
     if len(pred) == 0:
         return pred.new_zeros((0,))
@@ -69,7 +78,8 @@ def matched_iou(pred, target, input_size) -> torch.Tensor:
     a = grasp_mod.from_normalized(pred.detach().double().cpu().numpy(), w, h)
     b = grasp_mod.from_normalized(target.detach().double().cpu().numpy(), w, h)
     a[:, 2:4] = np.maximum(a[:, 2:4], 1e-3)  # a collapsed prediction overlaps nothing, not an error
-    iou = np.diagonal(geometry.rotated_iou(a[:, :5], b[:, :5])) if len(a) else np.zeros(0)
+    iou = np.diagonal(geometry.rotated_iou(a[:, :5], b[:, :5])) if REFERENCE_LOOPS else \
+        geometry.rotated_iou_pairs(a[:, :5], b[:, :5])
     return torch.as_tensor(np.clip(iou, 0.01, 1.0), dtype=pred.dtype, device=pred.device)
 
 
@@ -125,6 +135,25 @@ def image_terms(logits, grasps, labels, tgt_grasps, pred_idx, tgt_idx, norm, alp
     return out
 
 
+def matched_pairs(targets, indices, device, dtype):
+    """The matched pairs of all images, flattened in image order: targets (B dicts), indices (B pairs
+    (pred_idx, tgt_idx)) -> image index (P,), query index (P,), target labels (P,), target grasps
+    (P, 7) `dtype`, and each image's norm max(K_b matched, 1) (B,) `dtype`."""
+    bi, qi, lab, tg, norms = [], [], [], [], []
+    for b, t in enumerate(targets):
+        pi, ti = (x.to(device) for x in indices[b])
+        bi.append(torch.full((len(pi),), b, dtype=torch.int64, device=device))
+        qi.append(pi)
+        lab.append(t["labels"][ti])
+        tg.append(t["grasps"][ti].to(dtype))
+        norms.append(max(len(ti), 1))
+    if not targets:
+        e = torch.zeros(0, dtype=torch.int64, device=device)
+        return e, e, e, torch.zeros(0, 7, dtype=dtype, device=device), torch.ones(0, dtype=dtype, device=device)
+    return (torch.cat(bi), torch.cat(qi), torch.cat(lab).long(), torch.cat(tg),
+            torch.tensor(norms, dtype=dtype, device=device))
+
+
 class SetCriterion(nn.Module):
     """forward(outputs, targets) -> dict of scalar tensors; the total under "loss".
 
@@ -150,9 +179,40 @@ class SetCriterion(nn.Module):
         self.enc_repeat, self.input_size = int(c.enc_repeat), tuple(c.input_size)
         self.gaw_levels = c.gaw_head == "levels"
 
-    def part(self, logits, grasps, targets, indices, gaw_logits=None):
+    def part(self, logits, grasps, targets, indices, gaw_logits=None, quality=None):
         """Mean over images of the per-image terms (Eqs. 2-4); returns (weighted sum, terms).
-        gaw_logits (B, Q, 4) or None: see `image_terms`."""
+
+        logits (B, Q, C), grasps (B, Q, 7); indices: B pairs (pred_idx, tgt_idx); gaw_logits
+        (B, Q, 4) or None: see `image_terms`. quality: the QFL targets of the matched pairs in
+        image order (P,), or None to compute them here (`cls_target="iou"` only). All images at
+        once: per matched pair its terms divided by its image's norm, summed, divided by B;
+        the class term is summed per image first. The same values as `part_per_image` up to
+        float round-off."""
+        if REFERENCE_LOOPS:
+            return self.part_per_image(logits, grasps, targets, indices, gaw_logits)
+        bi, qi, lab, tg, norms = matched_pairs(targets, indices, logits.device, grasps.dtype)
+        p = grasps[bi, qi]
+        if self.quality_targets and quality is None:
+            quality = matched_iou(p, tg, self.input_size)
+        target = torch.zeros_like(logits)
+        if len(qi):
+            target[bi, qi, lab] = quality if self.quality_targets else 1.0
+        cls = quality_focal_loss(logits, target, self.beta) if self.quality_targets else \
+            sigmoid_focal_loss(logits, target, self.alpha, self.gamma)
+        n = max(len(targets), 1)
+        w = norms[bi]    # (P,) the norm of each pair's image
+        terms = {"cls": (cls.flatten(1).sum(1) / norms).sum() / n,
+                 "box": (l1(p[:, :4] - tg[:, :4]).sum(1) / w).sum() / n,
+                 "fgw": (l1(p[:, 4] - tg[:, 4]) / w).sum() / n,
+                 "angle": (angle_loss(p[:, 5], tg[:, 5]) / w).sum() / n}
+        if gaw_logits is None:
+            terms["gaw"] = (l1(p[:, 6] - tg[:, 6]) / w).sum() / n
+        else:
+            terms["gaw"] = (level_ce(gaw_logits[bi, qi], tg[:, 6]) / w).sum() / n
+        return sum(self.weights[k] * terms[k] for k in TERMS), terms
+
+    def part_per_image(self, logits, grasps, targets, indices, gaw_logits=None):
+        """`part` image by image, as Eqs. (2)-(4) read (the reference; see `REFERENCE_LOOPS`)."""
         terms = {k: logits.new_zeros(()) for k in TERMS}
         for b, t in enumerate(targets):
             pi, ti = indices[b]
@@ -166,6 +226,17 @@ class SetCriterion(nn.Module):
         n = max(len(targets), 1)
         terms = {k: v / n for k, v in terms.items()}
         return sum(self.weights[k] * terms[k] for k in TERMS), terms
+
+    def part_qualities(self, parts):
+        """The QFL targets of every part's matched pairs, from one `matched_iou` call for the step:
+        parts as in `forward` -> one (P_part,) tensor per part, in `part`'s pair order."""
+        preds, tgts, sizes = [], [], []
+        for _, out, targets, indices in parts:
+            bi, qi, _, tg, _ = matched_pairs(targets, indices, out["grasps"].device, out["grasps"].dtype)
+            preds.append(out["grasps"][bi, qi])
+            tgts.append(tg)
+            sizes.append(len(qi))
+        return list(matched_iou(torch.cat(preds), torch.cat(tgts), self.input_size).split(sizes))
 
     def check_levels(self, targets):
         """With `gaw_head="levels"`, every target GAW must lie on a level (within 1e-4): a ValueError
@@ -185,29 +256,28 @@ class SetCriterion(nn.Module):
         gl = (lambda part: part["gaw_logits"]) if self.gaw_levels else (lambda part: None)
         if self.gaw_levels:
             self.check_levels(targets)
-        indices = self.matcher(outputs["logits"], outputs["grasps"], targets, gl(outputs))
-        total, terms = self.part(outputs["logits"], outputs["grasps"], targets, indices, gl(outputs))
-        losses.update({f"loss_{k}": v.detach() for k, v in terms.items()})
-        losses["loss_query"] = total.detach()
-        aux = total.new_zeros(())
+        # every part as (name, outputs, targets, matched indices): final layer, aux layers, encoder, DN
+        parts = [("query", outputs, targets, self.matcher(outputs["logits"], outputs["grasps"], targets,
+                                                          gl(outputs)))]
         for layer in outputs.get("aux", []):
-            idx = self.matcher(layer["logits"], layer["grasps"], targets, gl(layer))
-            aux = aux + self.part(layer["logits"], layer["grasps"], targets, idx, gl(layer))[0]
-        losses["loss_aux"] = aux.detach()
-        enc = total.new_zeros(())
+            parts.append(("aux", layer, targets, self.matcher(layer["logits"], layer["grasps"], targets, gl(layer))))
         if outputs.get("enc") is not None:
             e = outputs["enc"]
             many = targets if self.enc_repeat == 1 else [
                 {**t, "labels": t["labels"].repeat(self.enc_repeat), "grasps": t["grasps"].repeat(self.enc_repeat, 1)}
                 for t in targets]
-            idx = self.matcher(e["logits"], e["grasps"], many, gl(e))
-            enc = self.part(e["logits"], e["grasps"], many, idx, gl(e))[0]
-        losses["loss_enc"] = enc.detach()
-        dn = total.new_zeros(())
+            parts.append(("enc", e, many, self.matcher(e["logits"], e["grasps"], many, gl(e))))
         if outputs.get("dn"):
             pos_idx = outputs["dn_meta"]["pos_idx"]
-            for layer in outputs["dn"]:
-                dn = dn + self.part(layer["logits"], layer["grasps"], targets, pos_idx, gl(layer))[0]
-        losses["loss_dn"] = dn.detach()
+            parts += [("dn", layer, targets, pos_idx) for layer in outputs["dn"]]
+        quality = self.part_qualities(parts) if self.quality_targets and not REFERENCE_LOOPS else [None] * len(parts)
+        total, terms = self.part(outputs["logits"], outputs["grasps"], targets, parts[0][3], gl(outputs), quality[0])
+        losses.update({f"loss_{k}": v.detach() for k, v in terms.items()})
+        losses["loss_query"] = total.detach()
+        sub = {"aux": total.new_zeros(()), "enc": total.new_zeros(()), "dn": total.new_zeros(())}
+        for (name, out, tg, idx), q in zip(parts[1:], quality[1:]):
+            sub[name] = sub[name] + self.part(out["logits"], out["grasps"], tg, idx, gl(out), q)[0]
+        aux, enc, dn = sub["aux"], sub["enc"], sub["dn"]
+        losses.update({f"loss_{k}": v.detach() for k, v in sub.items()})
         losses["loss"] = total + aux + enc + dn
         return losses
