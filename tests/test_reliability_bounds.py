@@ -345,40 +345,75 @@ def test_the_kernel_runs_over_ipc_and_is_stopped_at_once():
         shutil.rmtree(Path(km.ip).parent, ignore_errors=True)
 
 
-def _nb_proc(out: Path) -> subprocess.Popen:
-    env = {**os.environ, "PYTHONPATH": SRC}
+def _nb_proc(out: Path, tmp: Path) -> subprocess.Popen:
+    """`notebooks --only 03` into `out`, with its temporary folder (the kernel's sockets) `tmp`."""
+    env = {**os.environ, "PYTHONPATH": SRC, "TMPDIR": str(tmp)}
     return subprocess.Popen([sys.executable, "-m", "adapgrasp_lite.cli", "notebooks", "--profile", "smoke",
                              "--out", str(out), "--only", "03"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                             env=env, start_new_session=True)
 
 
+STOPPED = {signal.SIGTERM: (143, "terminated (SIGTERM)"), signal.SIGINT: (130, "interrupted")}
+
+
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("jupyter") is None and not (Path(sys.prefix) / "share/jupyter/kernels").is_dir(),
                     reason="needs the python3 kernel")
 def test_stopping_notebooks_ends_with_the_tools_line_and_sigkill_leftovers_go(tmp_path):
-    out = tmp_path / "nb"
-    p = _nb_proc(out)
-    time.sleep(8)                      # the kernel runs a cell
-    p.send_signal(signal.SIGTERM)
-    _, err = p.communicate(timeout=60)
-    err = err.decode(errors="replace")
-    assert p.returncode == 143, err
-    # no kernel ZMQError traceback and no eavesdropping warning; the tool's line ends the output. (Not yet
-    # asserted: that it is the only line. When the signal lands while nbclient waits for a reply, nbclient
-    # logs "Kernel died while waiting for execute reply" and asyncio an unretrieved DeadKernelError: issue 27.)
-    assert "ZMQError" not in err and "eavesdropping" not in err, err
-    assert err.strip().splitlines()[-1] == ("adapgrasp notebooks: terminated (SIGTERM); nothing half-written is "
-                                            "left: run it again to go on"), err
-    p = _nb_proc(out)
-    time.sleep(8)
+    out, tmp = tmp_path / "nb", tmp_path / "tmp"
+    tmp.mkdir()
+    # the signal lands as the chapter starts, and 3 s and 6 s into it (Ctrl-C): papermill being imported,
+    # the kernel starting or a cell running, as the machine's speed has it
+    for sig, wait in ((signal.SIGTERM, 0.0), (signal.SIGTERM, 3.0), (signal.SIGINT, 6.0)):
+        p = _nb_proc(out, tmp)
+        assert p.stdout.readline().startswith(b"[1/1] 03_dataset")   # the chapter is starting
+        time.sleep(wait)
+        p.send_signal(sig)
+        _, err = p.communicate(timeout=60)
+        rc, what = STOPPED[sig]
+        # exactly the tool's line: no "Kernel died", no DeadKernelError, no ZMQError, no kernel warning
+        assert (p.returncode, err.decode(errors="replace")) == (
+            rc, f"adapgrasp notebooks: {what}; nothing half-written is left: run it again to go on\n"), (sig, wait)
+        assert sorted(f.name for f in out.iterdir()) == ["timings.json"]   # no copy, no temporary, no lock
+        assert not list(tmp.iterdir())                                     # the kernel's sockets went too
+    p = _nb_proc(out, tmp)
+    assert p.stdout.readline().startswith(b"[1/1] 03_dataset")
+    deadline = time.monotonic() + 120
+    while not list(tmp.glob(f"{notebooks.KERNEL_DIR_PREFIX}{p.pid}-*/kernel.json")) and time.monotonic() < deadline:
+        time.sleep(0.2)                # until its kernel is starting
+    time.sleep(2)
     p.kill()                           # SIGKILL: the copy under way stays as a hidden temporary
     p.communicate(timeout=60)
     left = [f.name for f in out.iterdir() if f.name.startswith(".adapgrasp-tmp.")]
     assert left, "expected the temporary of the copy under way"
-    p = _nb_proc(out)
-    _, err = p.communicate(timeout=300)
-    assert p.returncode == 0, err.decode(errors="replace")[-2000:]
-    assert not [f.name for f in out.iterdir() if f.name.startswith(".")]          # the rerun removed it
-    assert "eavesdropping" not in err.decode(errors="replace")
+    assert [d.name.split("-")[2] for d in tmp.iterdir()] == [str(p.pid)]   # and its kernel's socket folder
+    left_by = p.pid
+    p = _nb_proc(out, tmp)               # the rerun removes both before its first chapter starts
+    assert p.stdout.readline().startswith(b"[1/1] 03_dataset")
+    assert not [n for n in left if (out / n).exists()]
+    assert not [d for d in tmp.iterdir() if d.name.startswith(f"{notebooks.KERNEL_DIR_PREFIX}{left_by}-")]
+    p.send_signal(signal.SIGTERM)        # (the whole chapter runs in tests/test_notebooks.py)
+    _, err = p.communicate(timeout=60)
+    assert (p.returncode, err.decode(errors="replace")) == (143, "adapgrasp notebooks: terminated (SIGTERM); "
+                                                                 "nothing half-written is left: run it again to go on\n")
+    assert sorted(f.name for f in out.iterdir()) == ["timings.json"] and not list(tmp.iterdir())
+
+
+def test_only_dead_runs_kernel_folders_are_removed(tmp_path):
+    dead = subprocess.run([sys.executable, "-c", "import os; print(os.getpid())"], capture_output=True, text=True)
+    gone = tmp_path / f"{notebooks.KERNEL_DIR_PREFIX}{int(dead.stdout)}-ab_c1"
+    live = tmp_path / f"{notebooks.KERNEL_DIR_PREFIX}{os.getpid()}-xyz"
+    other = tmp_path / "adapgrasp-kernel-old"             # no pid in the name: not provably ours
+    target = tmp_path / "elsewhere"
+    for d in (gone, live, other, target):
+        d.mkdir()
+    (gone / "k-1").write_text("")
+    (target / "keep").write_text("")
+    link = tmp_path / f"{notebooks.KERNEL_DIR_PREFIX}{int(dead.stdout)}-link"
+    link.symlink_to(target)
+    assert notebooks.remove_stale_kernel_dirs(tmp_path) == [gone]
+    assert sorted(d.name for d in tmp_path.iterdir()) == sorted(d.name for d in (live, other, target, link))
+    assert (target / "keep").exists()
 
 
 # ---- a full stdout names standard output -------------------------------------------------------

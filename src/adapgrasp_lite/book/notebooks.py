@@ -21,6 +21,10 @@ Conventions:
   metadata of `util.markers.mark_notebook` in each copy), and `main` checks every output before
   the first chapter runs (`check_outputs`): never a source notebook, never inside the project's
   source folders, never a file it did not write unless `--force`.
+- SIGINT and SIGTERM stop a run in one line (exit 130 / 143): papermill runs in a worker thread
+  and the main thread kills the kernel, waits for the thread and lets the temporary copy go
+  (`book.kernel.stoppable`); what a SIGKILL left (the copy's temporary, the kernel's socket
+  folder) the next run removes.
 - The executed copy has one parameters cell, holding the values that ran: papermill adds its
   own "injected-parameters" cell after the notebook's; `merge_parameters` folds it into the
   notebook's cell (keeping that cell's tags), so a reader never sees two disagreeing values.
@@ -37,6 +41,8 @@ from pathlib import Path
 from adapgrasp_lite.util import fileio
 from adapgrasp_lite.util.project import git_commit
 from adapgrasp_lite.core import profiles
+from adapgrasp_lite.book.kernel import (KERNEL_DIR_PREFIX, drop_interrupted, kernel_options,  # noqa: F401
+                                        remove_stale_kernel_dirs, stoppable)
 
 KERNEL = "python3"
 MARK = "adapgrasp-lite notebooks"   # outputs.marker("notebooks")
@@ -130,8 +136,6 @@ def run_notebook(path, out, profile: str = "book", timeout: int | None = DEFAULT
     Returns:
         `out` as a Path. Raises NotebookError naming the notebook and the failing cell.
     """
-    import papermill
-
     from adapgrasp_lite.util import markers
 
     profiles.get(profile)
@@ -146,13 +150,9 @@ def run_notebook(path, out, profile: str = "book", timeout: int | None = DEFAULT
         failed.unlink()
     with fileio.atomic_path(out) as tmp:
         try:
-            papermill.execute_notebook(
-                str(path), str(tmp), parameters={"profile": profile}, kernel_name=KERNEL, language="python",
-                cwd=str(path.parent), execution_timeout=timeout, progress_bar=False, log_output=False,
-                **kernel_options(),
-            )
-        except KeyboardInterrupt as stop:   # SIGINT, or the cli's Terminated for SIGTERM
-            _drop_interrupted(stop)
+            stoppable(lambda stopping: _papermill(path, tmp, profile, timeout, stopping))
+        except KeyboardInterrupt as stop:   # SIGINT, or the cli's Terminated for SIGTERM: `stoppable` ended it
+            drop_interrupted(stop)
             raise stop from None
         except Exception as exc:  # papermill's own errors and kernel start-up failures alike
             if Path(tmp).exists() and Path(tmp).stat().st_size > 0:
@@ -171,64 +171,19 @@ def run_notebook(path, out, profile: str = "book", timeout: int | None = DEFAULT
     return out
 
 
-def _drop_interrupted(stop: BaseException) -> None:
-    """Free what the interrupted notebook client left (its frames hold a coroutine that will
-    never run) now, so that Python's "coroutine ... was never awaited" RuntimeWarning for it is
-    not printed after the command's own line; only that warning is ignored, only here."""
-    import gc
-    import warnings
+def _papermill(path: Path, tmp: Path, profile: str, timeout, stopping) -> None:
+    """papermill's run of `path` into `tmp` (in `kernel.stoppable`'s thread: papermill and its kernel
+    libraries are imported there too, so that the main thread, where signals land, runs none of
+    their code); nothing when `stopping` (a threading.Event) is set once they are imported."""
+    import papermill
 
-    stop.__traceback__, stop.__context__ = None, None
-    with warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message="coroutine .* was never awaited", category=RuntimeWarning)
-        gc.collect()
-
-
-def kernel_options() -> dict:
-    """How the chapters' kernel runs (papermill passes these to nbclient's NotebookClient):
-
-    - over IPC (Unix sockets in a private temporary folder, `_ipc_manager_class`), not TCP: no
-      other user of the machine can connect to it, and ipykernel no longer opens every run with
-      its "running over TCP without encryption ... susceptible to eavesdropping" warning;
-    - `shutdown_kernel="immediate"`: the kernel is killed once its notebook is done, or when the
-      run is stopped (SIGTERM, SIGINT). A graceful shutdown sent mid-cell made the kernel close its
-      sockets under the running cell and print a 20-line ZMQError traceback; a kernel whose
-      outputs have all been received has nothing left to save."""
-    return {"kernel_manager_class": _ipc_manager_class(), "shutdown_kernel": "immediate"}
-
-
-_IPC_CLASS = []
-
-
-def _ipc_manager_class():
-    """`kernel_options`' kernel manager class (built on first use: jupyter_client is imported only
-    when a notebook runs)."""
-    if _IPC_CLASS:
-        return _IPC_CLASS[0]
-    from jupyter_client.manager import AsyncKernelManager
-
-    class _IPC(AsyncKernelManager):
-        """An AsyncKernelManager whose kernel listens on Unix sockets in a private folder."""
-
-        def __init__(self, **kwargs):
-            import tempfile
-
-            self._ipc_dir = tempfile.mkdtemp(prefix="adapgrasp-kernel-")   # mode 0700
-            kwargs.setdefault("transport", "ipc")
-            kwargs.setdefault("ip", os.path.join(self._ipc_dir, "k"))
-            super().__init__(**kwargs)
-
-        async def _async_cleanup_resources(self, restart: bool = False) -> None:
-            await super()._async_cleanup_resources(restart=restart)
-            if not restart:
-                import shutil
-
-                shutil.rmtree(self._ipc_dir, ignore_errors=True)
-
-        cleanup_resources = _async_cleanup_resources
-
-    _IPC_CLASS.append(_IPC)
-    return _IPC
+    if stopping.is_set():
+        return
+    papermill.execute_notebook(
+        str(path), str(tmp), parameters={"profile": profile}, kernel_name=KERNEL, language="python",
+        cwd=str(path.parent), execution_timeout=timeout, progress_bar=False, log_output=False,
+        **kernel_options(),
+    )
 
 
 def run_all(profile: str = "book", out="build/notebooks", only=None, folder=None,
@@ -327,6 +282,7 @@ def main(args) -> int:
         with fileio.folder_lock(Path(args.out) / LOCK_NAME, wait=False, busy_message=busy):
             # what a run killed with SIGKILL left: the temporary twin of the copy it was writing
             temporaries.remove_stale_temporaries(args.out, of=lambda n: n.endswith(".ipynb") or n == "timings.json")
+            remove_stale_kernel_dirs()   # and the socket folder of its kernel
             run_all(profile=args.profile, out=args.out, only=args.only)
     except (NotebookError, ValueError, fileio.LockedError) as exc:
         return errors.fail("notebooks", exc)
