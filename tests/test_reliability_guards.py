@@ -298,6 +298,18 @@ def test_generate_repair_deletes_only_its_own_temporaries_and_never_through_a_sy
     assert _digest(elsewhere) == before
 
 
+def test_generate_never_writes_into_the_source_folders(tmp_path, monkeypatch, capsys):
+    home = tmp_path / "home"
+    (home / "src").mkdir(parents=True)
+    monkeypatch.setenv("ADAPGRASP_HOME", str(home))
+    src = Path(os.path.realpath(home / "src"))
+    for out in (home / "src" / "ds", home / "src"):
+        assert cli.main(["data", "generate", "--out", str(out), "--images", "2", "--workers", "1"]) == 1
+        assert _err(capsys) == (f"adapgrasp data generate: --out {out} lies inside the project's source folder src/ "
+                                f"({src}); no command writes there: choose a folder outside it (e.g. build/)")
+    assert list((home / "src").iterdir()) == []                  # nothing made, not even the folder
+
+
 # ---- 6. "ours" is a parsed marker of the same kind ----------------------------------------------
 
 def test_predict_and_evaluate_replace_only_their_own_kind_of_file(tiny, run, tmp_path, capsys):

@@ -340,12 +340,14 @@ def _generate(root: Path, images: int, seed: int, workers, progress: bool, verif
 
 def generate_main(args) -> int:
     """`adapgrasp data generate --out DIR --images N --seed S [--workers W]`: every existing
-    file is verified by its SHA-256 (`generate(verify="hash")`); a failure is one line."""
-    from adapgrasp_lite.util import errors
+    file is verified by its SHA-256 (`generate(verify="hash")`); a failure is one line. --out is
+    checked by `outputs.Guard` first (never inside the project's source folders)."""
+    from adapgrasp_lite.util import errors, outputs
 
     cmd = "data generate"
     try:
         check_request(args.images, args.seed, args.workers)
+        outputs.Guard(cmd, writes_datasets=True).folder("--out", args.out)
         root = generate(args.out, images=args.images, seed=args.seed, workers=args.workers, progress=True,
                         verify="hash")
     except (errors.UsageError, fileio.OutputError) as e:   # a flag out of range: 2; an unwritable --out: 1
