@@ -183,7 +183,13 @@ def test_uniform_gaw_of_no_fgw_gaw_is_refused_with_one_line(tiny_data, tmp_path)
                     fgw_gaw=False, progress=False)
     msg = str(e.value)
     assert "\n" not in msg and "0.5" in msg and "--no-fgw-gaw" in msg and "gaw_head" in msg, msg
-    assert not (tmp_path / "run" / "checkpoint.pt").exists()
+    assert not (tmp_path / "run").exists()                 # refused with the settings, before any work
+    # the loss refuses a GAW off the levels too (a caller that bypasses train)
+    net = AdapGraspNet(_tiny_cfg())
+    tg = normalize_targets(_targets())
+    tg[1]["grasps"][0, 6] = 0.5
+    with pytest.raises(ValueError, match=r"^target 1: GAW 0.5 is no GAW level .*gaw_head='levels'"):
+        net.criterion(net.train().forward(torch.rand(2, 3, 32, 48), tg), tg)
 
 
 @pytest.mark.parametrize("run", sorted(p.name for p in (ROOT / "runs" / "book").glob("adapgrasp*")

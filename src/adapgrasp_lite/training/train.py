@@ -217,6 +217,9 @@ def run_settings(model: str, data, config="cpu", profile: str = "book", epochs: 
     preset, cfg = resolve_config(model, config)
     check_budget(model, cfg, f"--config {config}" if not isinstance(config, dict) else "the config")
     cfg = with_dn(model, cfg, dn)
+    if model == "adapgrasp" and not fgw_gaw and cfg.get("gaw_head") == "levels":
+        raise ValueError("--no-fgw-gaw trains on the uniform GAW 0.5, which is no GAW level: gaw_head='levels' "
+                         "cannot learn it (give that arm gaw_head='regress')")
     sched = schedule_for(model, preset, cfg)
 
     return _jsonable({
