@@ -49,29 +49,49 @@ def _child(argv, cwd, out_path, err_path) -> None:
         os._exit(int(rc or 0))
 
 
-def _one(case: dict, tmp: str, i: int) -> dict:
+def _start(case: dict, tmp: str, i: int) -> dict:
+    """Fork the child of case `i`; returns what `_poll` needs."""
     out_path, err_path = os.path.join(tmp, f"{i}.out"), os.path.join(tmp, f"{i}.err")
     pid = os.fork()
     if pid == 0:
         _child(case["argv"], case.get("cwd"), out_path, err_path)
-    deadline = time.monotonic() + float(case.get("timeout", TIMEOUT_S))
-    status, timed_out = None, False
-    while status is None:
-        done, st = os.waitpid(pid, os.WNOHANG)
-        if done:
-            status = st
-        elif time.monotonic() > deadline:
-            os.kill(pid, signal.SIGKILL)
-            status, timed_out = os.waitpid(pid, 0)[1], True
-        else:
-            time.sleep(0.01)
+    return {"case": case, "pid": pid, "out": out_path, "err": err_path,
+            "deadline": time.monotonic() + float(case.get("timeout", TIMEOUT_S))}
+
+
+def _poll(job: dict) -> dict | None:
+    """The result of a started case once its child has ended (killed at its deadline), else None."""
+    done, status = os.waitpid(job["pid"], os.WNOHANG)
+    timed_out = False
+    if not done:
+        if time.monotonic() <= job["deadline"]:
+            return None
+        os.kill(job["pid"], signal.SIGKILL)
+        status, timed_out = os.waitpid(job["pid"], 0)[1], True
     read = lambda p: Path(p).read_bytes().decode("utf-8", "backslashreplace")
-    return {"argv": case["argv"], "rc": os.waitstatus_to_exitcode(status), "timed_out": timed_out,
-            "stdout": read(out_path), "stderr": read(err_path)}
+    return {"argv": job["case"]["argv"], "rc": os.waitstatus_to_exitcode(status), "timed_out": timed_out,
+            "stdout": read(job["out"]), "stderr": read(job["err"])}
+
+
+def _run_all(cases: list, tmp: str, jobs: int) -> list[dict]:
+    """Every case's result, in the order of `cases`, with at most `jobs` children at a time."""
+    results, running, nxt = [None] * len(cases), {}, 0
+    while nxt < len(cases) or running:
+        while nxt < len(cases) and len(running) < jobs:
+            running[nxt] = _start(cases[nxt], tmp, nxt)
+            nxt += 1
+        for i, job in list(running.items()):
+            res = _poll(job)
+            if res is not None:
+                results[i] = res
+                del running[i]
+        time.sleep(0.01)
+    return results
 
 
 def main() -> int:
-    cases = json.loads(sys.stdin.read())
+    spec = json.loads(sys.stdin.read())
+    cases, jobs = (spec, 1) if isinstance(spec, list) else (spec["cases"], max(1, int(spec["jobs"])))
     import adapgrasp_lite.cli  # noqa: F401  (import once, before forking)
     import adapgrasp_lite.data.datasets  # noqa: F401
     import adapgrasp_lite.training.evaluate  # noqa: F401
@@ -79,18 +99,20 @@ def main() -> int:
 
     torch.set_num_threads(1)
     with tempfile.TemporaryDirectory() as tmp:
-        results = [_one(c, tmp, i) for i, c in enumerate(cases)]
+        results = _run_all(cases, tmp, jobs)
     sys.stdout.write(json.dumps(results))
     return 0
 
 
-def run(cases, timeout: float = 300.0) -> list[dict]:
+def run(cases, timeout: float = 300.0, jobs: int = 1) -> list[dict]:
     """Results of `cases` (list of argv lists or case dicts), one dict each: argv, rc (negative:
-    the signal that ended it), timed_out, stdout, stderr."""
+    the signal that ended it), timed_out, stdout, stderr. `jobs`: children at a time (each one
+    thread); more than 1 only for cases that read nothing another case writes."""
     cases = [c if isinstance(c, dict) else {"argv": [str(a) for a in c]} for c in cases]
     env = {**os.environ, "PYTHONUNBUFFERED": "1", "OMP_NUM_THREADS": "1"}
     env.pop("ADAPGRASP_TRACEBACK", None)
-    r = subprocess.run([sys.executable, __file__], input=json.dumps(cases), capture_output=True, text=True,
+    spec = cases if jobs == 1 else {"cases": cases, "jobs": jobs}
+    r = subprocess.run([sys.executable, __file__], input=json.dumps(spec), capture_output=True, text=True,
                        timeout=timeout, env=env, errors="backslashreplace")
     assert r.returncode == 0, r.stderr[-3000:]
     return json.loads(r.stdout)

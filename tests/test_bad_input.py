@@ -405,7 +405,8 @@ def test_random_corruptions_give_one_line_or_success(tiny, run, cfg, tmp_path):
                      ["evaluate", run / "checkpoint.pt", "--data", ds, "--out", tmp_path / f"m{i}.json"]):
             cases.append({"argv": [str(a) for a in argv], "timeout": 30})
             names.append(name)
-    for name, res in zip(names, cli_runner.run(cases)):
+    # two at a time: each case reads only its own copy c<i> (and the fixture's run) and writes r<i> / m<i>
+    for name, res in zip(names, cli_runner.run(cases, jobs=2)):
         try:
             cli_runner.assert_clean(res)
         except AssertionError as e:

@@ -180,7 +180,8 @@ def test_random_output_paths_that_point_at_inputs_never_change_them(tiny, run, t
         else:
             path = Path(str(target.parent)) / ".." / target.parent.name / "." / target.name
         cases.append({"argv": [str(a) for a in [*base, flag, path]], "timeout": 60})
-    for res in cli_runner.run(cases):
+    # two at a time: every case must be refused, and any write into an input shows in the end anyway
+    for res in cli_runner.run(cases, jobs=2):
         cli_runner.assert_clean(res, rcs=(1, 2))
     assert {p: p.read_bytes() for p in before} == before
 
