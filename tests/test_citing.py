@@ -104,7 +104,7 @@ def test_chapter_08_tables_end_with_their_citation_line(home):
 
 
 def test_a_chapter_result_is_shown_as_cited_with_its_line(home):
-    from adapgrasp_lite.experiments import adapgrasp_sim as experiments
+    from adapgrasp_lite.experiments import adapgrasp_tables
 
     rel = "results/book/table5.json"
     t5 = json.loads((home / rel).read_text())
@@ -112,8 +112,8 @@ def test_a_chapter_result_is_shown_as_cited_with_its_line(home):
     t5["rows"]["with"]["unstable"] += 1          # a physics move that no rate sees
     t5["results_file"] = rel
     (home / rel).write_text(json.dumps(t5))
-    shown = citing.cited(t5, report_of, markdown=experiments.table5_markdown)
+    shown = citing.cited(t5, report_of, markdown=adapgrasp_tables.table5_markdown)
     committed = citing.committed(rel)
-    assert shown["rows"] == committed["rows"] and shown["markdown"] == experiments.table5_markdown(committed)
+    assert shown["rows"] == committed["rows"] and shown["markdown"] == adapgrasp_tables.table5_markdown(committed)
     assert shown["citation"].startswith(f"Cited: `{rel}`: commit ") and "values moved, all within" in shown["citation"]
     assert citing.cited({"rows": {}}, report_of)["citation"] == "not written: this build's numbers"

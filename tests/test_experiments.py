@@ -7,6 +7,7 @@ import pytest
 
 from adapgrasp_lite.policy import execution as E
 from adapgrasp_lite.experiments import adapgrasp_sim as X
+from adapgrasp_lite.experiments.adapgrasp_failures import annotation_error
 from adapgrasp_lite.experiments import adapgrasp_trials
 from adapgrasp_lite.sim import physics as sim
 from adapgrasp_lite.core import mechanics
@@ -120,14 +121,14 @@ def test_table4_command_writes_results_with_provenance(tmp_path, monkeypatch, ca
 
 def test_annotation_error_is_zero_for_the_oracle_and_counts_a_shift():
     r = adapgrasp_trials.run_trial(adapgrasp_trials.TrialSpec(model=adapgrasp_trials.ORACLE, categories=(12,), seed=3))
-    e = X.annotation_error(r)
+    e = annotation_error(r)
     assert e["centre_px"] == pytest.approx(0.0, abs=1e-9) and e["angle_deg"] == pytest.approx(0.0, abs=1e-9)
     moved = json.loads(json.dumps(r))
     moved["plan"]["grasp"][0] += 3.0
     moved["plan"]["grasp"][4] += np.radians(10.0)
-    e2 = X.annotation_error(moved)
+    e2 = annotation_error(moved)
     assert e2["centre_px"] <= 3.0 + 1e-9 and e2["angle_deg"] <= 10.0 + 1e-9
-    assert X.annotation_error({"outcome": "no_grasp"}) is None
+    assert annotation_error({"outcome": "no_grasp"}) is None
 
 
 def _fig5_trial(obj, col, seed, forces):

@@ -27,7 +27,8 @@ from adapgrasp_lite.core.intervals import CONTRADICTED, INCONCLUSIVE, SUPPORTED
 from adapgrasp_lite.book import report as R
 from adapgrasp_lite.book.report_claims import combine, diff_text
 from adapgrasp_lite.book.report_numbers import figure_counts, safety1_counts
-from adapgrasp_lite.experiments import adapgrasp_sim as experiments, clutter
+from adapgrasp_lite.experiments import clutter
+from adapgrasp_lite.experiments.adapgrasp_tables import PAPER, figure_summary
 
 # what a verdict says of the paper's direction, in a sentence
 DIRECTION = {SUPPORTED: "the paper's direction, beyond the sampling noise",
@@ -82,7 +83,7 @@ def table5(t5: dict, oracle: dict | None = None) -> str:
     damage, GAW's instability), and, from the control with the annotation as the detector,
     whether the strategy or the detector is at fault."""
     w = t5["rows"]["with"]
-    pp = experiments.PAPER["table5"]
+    pp = PAPER["table5"]
     paper_w, paper_wo = (100.0 * pp[k]["success"] / pp[k]["trials"] for k in ("with", "without"))
     info = t5.get("model_info") or {}
     parts, verdicts = [], []
@@ -133,7 +134,7 @@ def table5(t5: dict, oracle: dict | None = None) -> str:
 # ----------------------------------------------------------------------------------------------
 def _peaks(f: dict) -> dict:
     """{(object, column): mean peak force (N)} of a Fig. 5/6 results file, as its table shows."""
-    return {(r[0], r[1]): r[3] for r in experiments.figure_summary(f)}
+    return {(r[0], r[1]): r[3] for r in figure_summary(f)}
 
 
 def _pairs(objs, a: dict, col_a: str, b: dict, col_b: str) -> str:

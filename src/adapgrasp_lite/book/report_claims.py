@@ -13,7 +13,8 @@ import math
 
 from adapgrasp_lite.core import intervals as ci
 from adapgrasp_lite.core.intervals import CONTRADICTED, INCONCLUSIVE, SUPPORTED
-from adapgrasp_lite.experiments import clutter, adapgrasp_sim as experiments, reproduce
+from adapgrasp_lite.experiments import clutter, reproduce
+from adapgrasp_lite.experiments.adapgrasp_tables import PAPER
 from adapgrasp_lite.book.report_numbers import (DN_CHAPTER, REPRODUCE_CHAPTER, SAFETY_CHAPTER, SIM_CHAPTER,
                                                 figure_counts, safety1_counts, safety2_counts)
 
@@ -194,7 +195,7 @@ def claims(R: dict, src: dict) -> list[dict]:
         v, ev = NOT_COMPARABLE, "no results file"
     else:
         verdicts, parts = [], []
-        for k, p in experiments.PAPER["table4"].items():
+        for k, p in PAPER["table4"].items():
             c, paper = t4["rows"][k], 100.0 * p["success"] / p["trials"]
             verdicts.append(_level_claim(c["success"], c["trials"], paper - LEVEL_TOLERANCE))
             lo, hi = ci.wilson(c["success"], c["trials"])

@@ -18,6 +18,7 @@ from pathlib import Path
 from adapgrasp_lite.core import intervals as ci
 from adapgrasp_lite.training import artifacts
 from adapgrasp_lite.experiments import clutter, adapgrasp_sim as experiments, reproduce
+from adapgrasp_lite.experiments.adapgrasp_tables import PAPER
 from adapgrasp_lite.experiments.adapgrasp_trials import count_outcomes
 from adapgrasp_lite.util import errors
 
@@ -107,7 +108,7 @@ def _count_rows(t: dict, table: str, label: str, source: str, methods: dict) -> 
     """Accuracy (and, where the paper gives them, outcome counts) of AdapGrasp Tables IV / V."""
     rows = []
     for key, method in methods.items():
-        c, pp = t["rows"][key], experiments.PAPER[table][key]
+        c, pp = t["rows"][key], PAPER[table][key]
         rows.append(_row(label, "success rate", method, 100.0 * pp["success"] / pp["trials"], c["accuracy"],
                          "%", source, SIM_CHAPTER, interval=ci.wilson(c["success"], c["trials"]),
                          counted=c["trials"]))

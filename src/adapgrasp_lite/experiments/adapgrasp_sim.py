@@ -18,25 +18,26 @@ dropped object is not retried); the strategy without FGW closes to `force_thresh
 Seeds: trial i of cell c uses seed `base_seed + 1000 * c + i`; the with/without variants of
 an experiment see the same scenes.
 
-Kept as one module (about 430 lines): the four experiments share their scenes, seeds, outcome
-counts, results files and the one command that runs them; the trial itself is
-`experiments.adapgrasp_trials`.
+The paper's numbers and the Markdown tables are `experiments.adapgrasp_tables`, why a trial
+failed `experiments.adapgrasp_failures`; the trial itself is `experiments.adapgrasp_trials`.
 """
 from __future__ import annotations
 
+import hashlib
 import importlib
 import json
+import re
 import time
 from pathlib import Path
 
-import numpy as np
-
 from adapgrasp_lite.training import artifacts, results
-from adapgrasp_lite.core import intervals, profiles
-from adapgrasp_lite.util import cpu_dispatch, errors
+from adapgrasp_lite.training import reuse as results_reuse
+from adapgrasp_lite.core import catalogue as synth
+from adapgrasp_lite.core import profiles
+from adapgrasp_lite.util import cpu_dispatch, errors, workers as worker_pool
 from adapgrasp_lite.policy.execution import DEFAULT_THRESHOLD, RELATIVE, TOP_K, force_threshold
-from adapgrasp_lite.experiments.adapgrasp_trials import (ORACLE, TrialSpec, count_outcomes, make_scene,
-                                                    oracle_prediction, run_trials)
+from adapgrasp_lite.experiments.adapgrasp_trials import ORACLE, TrialSpec, count_outcomes, run_trials
+from adapgrasp_lite.experiments.adapgrasp_tables import figure_markdown, table4_markdown, table5_markdown
 
 # name -> "module:function(args) -> int"
 EXPERIMENTS = {
@@ -48,11 +49,6 @@ EXPERIMENTS = {
     "safety-table2": "experiments.clutter:table2_main",
 }
 
-PAPER = {
-    "table5": {"without": {"unstable": 30, "damaged": 24, "success": 166, "trials": 220},
-               "with": {"unstable": 9, "damaged": 2, "success": 209, "trials": 220}},
-    "table4": {"single": {"success": 92, "trials": 100}, "multi": {"success": 88, "trials": 100}},
-}
 FIG5_OBJECTS = ("apple", "plastic_cup", "toothpaste")
 FIG6_OBJECTS = ("eggplant", "banana", "screwdriver", "spoon")
 
@@ -86,9 +82,6 @@ def model_suffix(model) -> str:
     model (no --model), "-oracle" for the annotation control, else "-<run folder>-<checkpoint
     stem>-<8 hex of the absolute path>", so that results of different models never overwrite
     each other (or the profile's)."""
-    import hashlib
-    import re
-
     if model is None:
         return ""
     if model == ORACLE:
@@ -126,10 +119,8 @@ def main(args) -> int:
                                       f"trial per worker, faster than any trial here runs); the cap is "
                                       f"{MAX_SIM_S // 86400} days", 2)
     if getattr(args, "workers", 2) is not None:
-        from adapgrasp_lite.util import workers
-
         try:
-            args.workers = workers.cap(args.workers)
+            args.workers = worker_pool.cap(args.workers)
         except errors.UsageError as e:
             return errors.fail("sim", e, 2)
     model = getattr(args, "model", None)
@@ -161,8 +152,6 @@ def table5(models: dict, trials: int, workers: int = 2, seed: int = 0, categorie
     closes to the force threshold; "with" orders by GAW and closes to FGW. Same scenes for both.
     Returns {"rows": {variant: counts}, "per_category": {variant: {name: counts}}, "trials": [...]}.
     """
-    from adapgrasp_lite.core import catalogue as synth
-
     cats = list(range(len(synth.CATALOGUE))) if categories is None else list(categories)
     variants = {"without": dict(use_fgw=False, order="score"), "with": dict(use_fgw=True, order="gaw")}
     specs = [TrialSpec(model=models[v], categories=(c,), seed=_seed(seed, c, i), label=v, **kw)
@@ -184,8 +173,6 @@ def table4(model: str, trials: int, workers: int = 2, seed: int = 0, progress: b
     Multi: `trials` scenes of the unseen split's kind (`synth.scene.sample_scene(unseen=True)`) with
     2 or 3 objects; one grasp per scene, on whatever object Algorithm 1 picks.
     """
-    from adapgrasp_lite.core import catalogue as synth
-
     unseen = list(synth.UNSEEN_IDS)
     single = [TrialSpec(model=model, categories=(unseen[i % len(unseen)],), seed=_seed(seed, 100, i), label="single")
               for i in range(trials)]
@@ -205,8 +192,6 @@ def fig5(model: str, trials: int = 1, workers: int = 2, seed: int = 0, progress:
     them (`fig5_shown`: the first whose fingers touched the object in every column), so the
     figure never draws a grasp that missed while another one touched.
     """
-    from adapgrasp_lite.core import catalogue as synth
-
     cols = {"rigid, no FGW": dict(gripper="rigid", use_fgw=False),
             "compliant, no FGW": dict(gripper="compliant", use_fgw=False),
             "compliant, FGW": dict(gripper="compliant", use_fgw=True)}
@@ -257,8 +242,6 @@ def fig6(models: dict, trials: int = 1, workers: int = 2, seed: int = 0, progres
     "with GAW" (the full model, GAW order, FGW), and "GAW ignored" (the full model in score
     order with FGW: isolates the ordering). Same scenes in every column.
     """
-    from adapgrasp_lite.core import catalogue as synth
-
     cols = {"without GAW": dict(model=models["without"], use_fgw=False, order="score"),
             "GAW ignored": dict(model=models["with"], use_fgw=True, order="score"),
             "with GAW": dict(model=models["with"], use_fgw=True, order="gaw")}
@@ -269,107 +252,9 @@ def fig6(models: dict, trials: int = 1, workers: int = 2, seed: int = 0, progres
     return {"columns": list(cols), "objects": list(FIG6_OBJECTS), "trials": res}
 
 
-def failure_cause(r: dict) -> str:
-    """A trial result's outcome with its cause, without the numbers: "damaged: force over the
-    limit", "unstable: dropped" / "slipped" / "turned", "no_grasp: no candidate", "success"."""
-    if r["outcome"] == "success":
-        return "success"
-    why = r.get("sim", {}).get("reason", r.get("reason", ""))
-    for key, name in (("peak force", "force over the limit"), ("dropped", "dropped"), ("slipped", "slipped"),
-                      ("turned", "turned"), ("no valid depth", "no depth"), ("no candidate", "no candidate"),
-                      ("no object", "no object under the grasp")):
-        if key in why:
-            return f"{r['outcome']}: {name}"
-    return f"{r['outcome']}: {why}"
-
-
-def annotation_error(r: dict) -> dict | None:
-    """How far a trial's executed grasp is from the nearest annotated grasp of its scene (pixels,
-    degrees): centre distance, axis angle, w, FGW (predicted - annotated) and GAW. None if nothing
-    was executed. The scene is rebuilt from the trial's seed (scenes are deterministic)."""
-    from adapgrasp_lite.core import grasp as G
-
-    if "plan" not in r:
-        return None
-    spec = TrialSpec(model=ORACLE, categories=tuple(r["categories"][:1]), seed=r["seed"],
-                     scene=r.get("scene", "single"))
-    ann = oracle_prediction(make_scene(spec), spec.seed)["grasps"]
-    if len(ann) == 0:
-        return None
-    g = np.asarray(r["plan"]["grasp"])
-    d = np.hypot(ann[:, G.X] - g[G.X], ann[:, G.Y] - g[G.Y])
-    k = int(np.argmin(d))
-    return {"centre_px": float(d[k]), "angle_deg": float(np.degrees(G.angle_diff(ann[k, G.THETA], g[G.THETA]))),
-            "w_px": float(g[G.W] - ann[k, G.W]), "fgw_px": float(g[G.FGW] - ann[k, G.FGW]),
-            "gaw": float(g[G.GAW] - ann[k, G.GAW])}
-
-
-def annotation_error_table(trials, label: str) -> str:
-    """Markdown: mean `annotation_error` of the trials with `label`, one row per outcome."""
-    rows = []
-    for oc in ("success", "damaged", "unstable"):
-        errs = [e for r in trials if r["label"] == label and r["outcome"] == oc
-                for e in [annotation_error(r)] if e is not None]
-        if not errs:
-            continue
-        m = {k: float(np.mean([abs(e[k]) if k in ("centre_px", "angle_deg") else e[k] for e in errs])) for k in errs[0]}
-        rows.append([oc, len(errs), f"{m['centre_px']:.1f}", f"{m['angle_deg']:.1f}", f"{m['w_px']:+.1f}",
-                     f"{m['fgw_px']:+.1f}", f"{m['gaw']:+.2f}"])
-    return results.markdown_table(["outcome", "trials", "centre (px)", "angle (°)", "w error (px)", "FGW error (px)",
-                           "GAW error"], rows)
-
-
 def _slim(r: dict) -> dict:
     """A trial result without its image arrays (for JSON)."""
     return {k: v for k, v in r.items() if k not in ("rgb", "prediction")}
-
-
-# --------------------------------------------------------------------------------------------
-# Markdown
-# --------------------------------------------------------------------------------------------
-def table5_markdown(t: dict) -> str:
-    rows = []
-    for v, name in (("without", "Without FGW&GAW"), ("with", "With FGW&GAW")):
-        c, pp = t["rows"][v], PAPER["table5"][v]
-        rows.append([name, c["unstable"], c["damaged"], c["success"], c["no_grasp"],
-                     f"{c['accuracy']:.1f} ({c['success']}/{c['trials']})", _interval(c["success"], c["trials"]),
-                     f"{100 * pp['success'] / pp['trials']:.1f} ({pp['success']}/{pp['trials']})"])
-    return results.markdown_table(["Method", "Unstable", "Damaged", "Success", "No grasp", "Accuracy (%)",
-                                   "95 % interval", "Paper (%)"], rows)
-
-
-def _interval(k: int, n: int) -> str:
-    """The Wilson 95 % interval of k / n in percent, 'lo–hi'."""
-    lo, hi = intervals.wilson(k, n)
-    return f"{lo:.1f}–{hi:.1f}"
-
-
-def table4_markdown(t: dict) -> str:
-    rows = []
-    for k, name in (("single", "Single object"), ("multi", "Multiple objects")):
-        c, pp = t["rows"][k], PAPER["table4"][k]
-        rows.append([name, c["success"], c["trials"] - c["success"], c["damaged"], c["unstable"], c["no_grasp"],
-                     f"{c['accuracy']:.1f} ({c['success']}/{c['trials']})", _interval(c["success"], c["trials"]),
-                     f"{100 * pp['success'] / pp['trials']:.0f} ({pp['success']}/{pp['trials']})"])
-    return results.markdown_table(["Method", "Success", "Failure", "of which damaged", "unstable", "no grasp",
-                           "Accuracy (%)", "95 % interval", "Paper (%)"], rows)
-
-
-def figure_summary(f: dict) -> list:
-    """Rows [object, column, outcomes, mean peak force (N), damage limit (N)] for fig5/fig6 results."""
-    rows = []
-    for obj in f["objects"]:
-        for col in f["columns"]:
-            rs = [r for r in f["trials"] if r["label"] == f"{obj}|{col}"]
-            peaks = [r["sim"]["peak_force"] for r in rs if "sim" in r]
-            lim = next((r["sim"]["damage_force"] for r in rs if "sim" in r), float("nan"))
-            oc = ", ".join(r["outcome"] for r in rs)
-            rows.append([obj, col, oc, float(np.mean(peaks)) if peaks else float("nan"), float(lim)])
-    return rows
-
-
-def figure_markdown(f: dict) -> str:
-    return results.markdown_table(["Object", "Column", "Outcome(s)", "Peak force (N)", "Damage limit (N)"], figure_summary(f))
 
 
 # --------------------------------------------------------------------------------------------
@@ -428,8 +313,6 @@ def run_named(name: str, profile: str, model: str | None = None, trials: int | N
     where a rerun here would write the same bits (`training.reuse.refusal`: its recorded inputs
     are this build's), with "reused" (the line to show); a run then has "not_reused" (why not).
     """
-    from adapgrasp_lite.training import reuse as results_reuse
-
     if name not in ("table4", "table5", "fig5", "fig6"):
         raise ValueError(f"unknown AdapGrasp experiment {name!r}; choose table4, table5, fig5 or fig6")
     cpu_dispatch.require_portable(f"adapgrasp sim {name}")
