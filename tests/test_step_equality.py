@@ -5,7 +5,10 @@ part by part, each image's QFL IoU targets as the diagonal of the full rotated-I
 The first 32 step losses must agree within 1e-6 relative. They are compared in float64, where
 the two differ by round-off only (~1e-15), so the check does not depend on the CPU, while any
 change of what is computed (a pair, a norm, a target) shows far above 1e-6; one step is also
-compared in float32, loss and gradients, at float32 round-off. The run mirrors `train`'s step
+compared in float32, loss and gradients, at float32 round-off. Over 32 float32 steps training
+amplifies that round-off (measured on this fixture: 1e-7 at the first steps, 1e-6 by step 21,
+7e-5 by step 32), as it amplifies the 1.3e-5 by which two CPUs' kernels already differ at the first
+step (`training.artifacts`); so the 32-step check is in float64. The run mirrors `train`'s step
 (loss, zero_grad, backward, clip, AdamW with the recipe's parameter groups) on the tiny fixture
 images at a small input size, to keep the test short.
 """
