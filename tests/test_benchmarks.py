@@ -15,6 +15,7 @@ TINY = str(ROOT / "data" / "fixtures" / "adapgrasp_tiny")
 # file -> arguments that make it tiny (and write into the test's folder, never results/)
 SMOKE = {
     "bench_baselines.py": ["--steps", "1", "--batch", "1", "--repeats", "1", "--threads", "1", "--out", "{tmp}/b.json"],
+    "bench_clutter_candidates.py": ["--scenes", "1", "--out", "{tmp}/cc.json"],
     "bench_convergence.py": ["--variants", "cpu-b4", "--epochs", "1", "--jobs", "1", "--data", TINY,
                              "--score-data", TINY, "--score-split", "val", "--train-images", "2",
                              "--work", "{tmp}/work", "--out", "{tmp}/c.json"],
