@@ -35,3 +35,12 @@ def book_dataset() -> Path:
     from adapgrasp_lite.training import artifacts
 
     return artifacts.ensure_dataset("book", progress=False)
+
+
+def sigint_default() -> None:
+    """`preexec_fn` of a child that a test stops with SIGINT: a shell's background job (`cmd &`)
+    starts with SIGINT ignored, children inherit that, and Python then installs no KeyboardInterrupt
+    handler; what the test checks is the tool's answer to Ctrl-C, not its parent's disposition."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)

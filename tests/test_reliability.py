@@ -22,6 +22,8 @@ from pathlib import Path
 
 import pytest
 
+from conftest import sigint_default
+
 import cli_runner
 import tiny_detector
 from adapgrasp_lite import cli
@@ -351,7 +353,8 @@ def _generate_proc(out: Path) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": SRC, "OMP_NUM_THREADS": "1"}
     return subprocess.Popen([sys.executable, "-m", "adapgrasp_lite.cli", "data", "generate", "--out", str(out),
                              "--images", "400", "--workers", "2"], stdout=subprocess.PIPE,
-                            stderr=subprocess.PIPE, env=env, start_new_session=True)
+                            stderr=subprocess.PIPE, env=env, start_new_session=True,
+                            preexec_fn=sigint_default)
 
 
 def _children(pid: int) -> list[int]:

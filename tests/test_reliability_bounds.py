@@ -19,6 +19,8 @@ import time
 from pathlib import Path
 
 import pytest
+
+from conftest import sigint_default
 import torch
 
 from adapgrasp_lite import cli
@@ -299,7 +301,7 @@ def _rank0(tiny, cfg, out, timeout_s) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": SRC, "OMP_NUM_THREADS": "1", "WORLD_SIZE": "2", "RANK": "0",
            "MASTER_ADDR": "127.0.0.1", "MASTER_PORT": str(_free_port()), "ADAPGRASP_DIST_TIMEOUT_S": str(timeout_s)}
     return subprocess.Popen([sys.executable, "-m", "adapgrasp_lite.cli", *_train(tiny, out, cfg)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env, preexec_fn=sigint_default)
 
 
 def test_a_rank_alone_gives_up_after_the_timeout_with_one_line(tiny, cfg, tmp_path):
@@ -350,7 +352,8 @@ def _nb_proc(out: Path, tmp: Path) -> subprocess.Popen:
     env = {**os.environ, "PYTHONPATH": SRC, "TMPDIR": str(tmp)}
     return subprocess.Popen([sys.executable, "-m", "adapgrasp_lite.cli", "notebooks", "--profile", "smoke",
                              "--out", str(out), "--only", "03"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                            env=env, start_new_session=True)
+                            env=env, start_new_session=True,
+                            preexec_fn=sigint_default)
 
 
 STOPPED = {signal.SIGTERM: (143, "terminated (SIGTERM)"), signal.SIGINT: (130, "interrupted")}

@@ -14,7 +14,7 @@ import pytest
 import torch
 
 import tiny_detector
-from adapgrasp_lite.training import artifacts, results, train
+from adapgrasp_lite.training import artifacts, results, reuse, train
 from adapgrasp_lite.models import checkpoint, registry
 from adapgrasp_lite.experiments import reproduce
 from adapgrasp_lite.sim import fingerprint
@@ -81,6 +81,9 @@ def test_all_tables_two_seeds_then_rerun_only_evaluates(home):
         written = results.portable(json.loads(json.dumps(res[t])))
         written["provenance"]["checkpoints"] = results.checkpoint_digests(written)
         written["provenance"]["fingerprint"] = fingerprint.fingerprint()   # this machine's, as written
+        prov = written["provenance"]                                         # and what decides it (reuse)
+        prov["inputs"] = reuse.record(prov["profile"], prov["command"], prov["checkpoints"],
+                                      source=prov.pop("source_digest", None))
         assert on_disk == written and on_disk["provenance"]["checkpoints"]
         md = (home / "runs" / "smoke" / "results" / f"{t}.md").read_text()
         assert "profile `smoke`" in md and f"adapgrasp reproduce {t} --profile smoke --seeds 2" in md

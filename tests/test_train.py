@@ -420,7 +420,8 @@ def test_learning_curve_counts_images_steps_and_cpu_time(tiny, tmp_path):
     assert pts[-1]["steps"] == 3 * -(-pts[0]["images_seen"] // batch)
     # CPU-seconds are the process's CPU time, not the wall time: at most the wall time x threads
     assert pts[-1]["cpu_s"] == pytest.approx(sum(r["cpu_time_s"] for r in rows), abs=0.11)
-    assert 0 < pts[-1]["cpu_s"] <= 2 * sum(r["epoch_time_s"] for r in rows) + 0.11
+    assert all(r["cpu_time_s"] > 0 for r in rows)                # measured, not a default 0
+    assert pts[-1]["cpu_s"] <= 2 * sum(r["epoch_time_s"] for r in rows) + 0.11
     legacy = [{k: v for k, v in r.items() if k != "cpu_time_s"} for r in rows]   # logs of earlier versions
     assert sum(train.epoch_cpu_s(r, threads=2) for r in legacy) == pytest.approx(2 * sum(r["epoch_time_s"] for r in rows))
     assert pts[0]["gp"] == rows[0]["val"]["gp"] and pts[2]["loss"] == rows[2]["loss"]
