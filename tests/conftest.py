@@ -44,3 +44,16 @@ def sigint_default() -> None:
     import signal
 
     signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
+@pytest.fixture
+def one_thread():
+    """One intra-op torch thread for the test, restored after it: on a shared, loaded 2-core machine two
+    threads spin against each other, and the shipped runs' reduction order is the one-thread order.
+    A module uses it with `pytestmark = pytest.mark.usefixtures("one_thread")`."""
+    import torch
+
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)

@@ -11,13 +11,7 @@ from adapgrasp_lite.models.adapgrasp.deformable_attention import MSDeformAttn, m
 from adapgrasp_lite.models.adapgrasp.layers import refine, sine_embed
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """One intra-op thread: on a shared, loaded 2-core machine two threads spin against each other."""
-    n = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(n)
+pytestmark = pytest.mark.usefixtures("one_thread")   # conftest.one_thread
 
 
 def target(grasps, labels, size=(480, 640)):
